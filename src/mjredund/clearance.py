@@ -1,0 +1,132 @@
+"""Distances to the obstacle: CCPs and link capsules in closed form (batch), and MuJoCo's own.
+
+The closed forms serve the solvers; :class:`MujocoProbe` is the independent check, which asks MuJoCo
+(``mj_geomDistance`` and site positions) and never the solvers' numpy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from mjredund import kinematics
+from mjredund.model import Arm
+
+# mj_geomDistance returns distmax when the pair is farther apart; larger than any planar arm here.
+_DISTMAX = 10.0
+
+
+def ccp_distances(arm: Arm, q: np.ndarray) -> np.ndarray:
+    """d_p: each CCP's distance to the obstacle surface, ``(..., c)`` [m]."""
+    p = kinematics.ccp_positions(arm, q)
+    return np.linalg.norm(p - arm.obstacle_centre, axis=-1) - arm.obstacle_radius
+
+
+def ccp_distance_gradient(arm: Arm, q: np.ndarray) -> np.ndarray:
+    """∂d_p/∂q, ``(..., c, n)``."""
+    p = kinematics.ccp_positions(arm, q)
+    rel = p - arm.obstacle_centre
+    unit = rel / np.linalg.norm(rel, axis=-1, keepdims=True)
+    return np.einsum("...ck,...ckn->...cn", unit, kinematics.ccp_jacobian(arm, q))
+
+
+def link_closest_offsets(arm: Arm, q: np.ndarray) -> np.ndarray:
+    """Offset along each link of its capsule axis point closest to the obstacle centre, ``(..., n)``."""
+    p = kinematics.joint_positions(arm, q)[..., :-1, :]
+    s = kinematics.link_angles(arm, q)
+    u = np.stack([np.cos(s), np.sin(s)], axis=-1)
+    t = np.sum((arm.obstacle_centre - p) * u, axis=-1)
+    return np.clip(t, arm.capsule_start, arm.capsule_end)
+
+
+def link_distances(arm: Arm, q: np.ndarray) -> np.ndarray:
+    """Surface-to-surface distance of every link capsule to the obstacle, ``(..., n)`` [m].
+
+    In the plane of the arm the tall cylinder is a circle, so this is the distance from the circle's
+    centre to the capsule's segment, less both radii; negative when they overlap.
+    """
+    links = np.arange(arm.n)
+    pts = kinematics.link_points(arm, q, links, link_closest_offsets(arm, q))
+    gap = np.linalg.norm(pts - arm.obstacle_centre, axis=-1)
+    return gap - arm.capsule_radius - arm.obstacle_radius
+
+
+def link_distance_gradient(arm: Arm, q: np.ndarray) -> np.ndarray:
+    """∂(link distance)/∂q, ``(..., n, n)``: row i for link i.
+
+    By the envelope theorem the closest point may be held fixed on its link while differentiating.
+    """
+    links = np.arange(arm.n)
+    t = link_closest_offsets(arm, q)
+    pts = kinematics.link_points(arm, q, links, t)
+    rel = pts - arm.obstacle_centre
+    unit = rel / np.linalg.norm(rel, axis=-1, keepdims=True)
+    return np.einsum("...ck,...ckn->...cn", unit, kinematics.link_point_jacobian(arm, q, links, t))
+
+
+class MujocoProbe:
+    """Clearance and pose as MuJoCo computes them, on a scratch MjData of its own."""
+
+    def __init__(self, arm: Arm):
+        self.arm = arm
+        self.model = arm.model
+        self.data = mujoco.MjData(arm.model)
+        self._fromto = np.zeros(6)
+
+    def set(self, q: np.ndarray) -> None:
+        self.data.qpos[self.arm.qpos_adr] = q
+        mujoco.mj_kinematics(self.model, self.data)
+
+    def link_distances(self, data: mujoco.MjData | None = None) -> np.ndarray:
+        """``mj_geomDistance`` of every link geom to the obstacle, surface to surface, ``(n,)`` [m]."""
+        d = self.data if data is None else data
+        og = self.arm.obstacle_geom_id
+        return np.array([mujoco.mj_geomDistance(self.model, d, g, og, _DISTMAX, None)
+                         for g in self.arm.link_geom_ids])
+
+    def closest_segment(self, link: int, data: mujoco.MjData | None = None) -> np.ndarray:
+        """The segment from link ``link`` (0-based) to the obstacle, ``(2, 3)`` [m]."""
+        d = self.data if data is None else data
+        mujoco.mj_geomDistance(self.model, d, self.arm.link_geom_ids[link], self.arm.obstacle_geom_id,
+                               _DISTMAX, self._fromto)
+        return self._fromto.reshape(2, 3).copy()
+
+    def ccp_distances(self, data: mujoco.MjData | None = None) -> np.ndarray:
+        """Each CCP site's distance to the obstacle surface, ``(c,)`` [m]."""
+        d = self.data if data is None else data
+        rel = d.site_xpos[self.arm.ccp_site_ids, :2] - self.arm.obstacle_centre
+        return np.linalg.norm(rel, axis=1) - self.arm.obstacle_radius
+
+    def tool_pose(self, data: mujoco.MjData | None = None) -> np.ndarray:
+        """``(x, y, φ)`` of the ``ee`` site; φ in (−π, π]."""
+        d = self.data if data is None else data
+        xmat = d.site_xmat[self.arm.ee_site_id]
+        x, y = d.site_xpos[self.arm.ee_site_id, :2]
+        return np.array([x, y, math.atan2(xmat[3], xmat[0])])
+
+    def link_contacts(self, data: mujoco.MjData) -> list[int]:
+        """0-based link index of every active contact between a link geom and the obstacle."""
+        og = self.arm.obstacle_geom_id
+        index = {int(g): i for i, g in enumerate(self.arm.link_geom_ids)}
+        found = []
+        for c in range(data.ncon):
+            g1, g2 = (int(g) for g in data.contact.geom[c])
+            other = g2 if g1 == og else g1 if g2 == og else None
+            if other is not None and other in index:
+                found.append(index[other])
+        return found
+
+    def evaluate(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Tool pose, CCP and link distances at every configuration of ``q`` ``(T, n)``."""
+        q = np.atleast_2d(q)
+        pose = np.empty((len(q), 3))
+        ccp = np.empty((len(q), len(self.arm.ccp_site_ids)))
+        links = np.empty((len(q), self.arm.n))
+        for t, qt in enumerate(q):
+            self.set(qt)
+            pose[t] = self.tool_pose()
+            ccp[t] = self.ccp_distances()
+            links[t] = self.link_distances()
+        return {"pose": pose, "ccp": ccp, "links": links}

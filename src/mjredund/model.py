@@ -1,0 +1,302 @@
+"""Arm: what an MJCF model following SPEC §4 says, read once and validated."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from mjredund.errors import ModelError
+
+DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "planar4r.xml"
+
+DEFAULT_STEP = math.radians(3.0)
+DEFAULT_STEPS = 120
+HOME_POSITION_TOL = 2e-3  # [m]  SPEC §4
+HOME_ANGLE_TOL = math.radians(2.0)  # [rad]
+MIN_OBSTACLE_HALF_HEIGHT = 0.1  # [m]  keeps MuJoCo's penetration normals in the plane
+_PLANAR_TOL = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Arm:
+    """A planar chain of n hinge joints about z, its obstacle and its contour task.
+
+    Lengths in [m], angles in [rad]. Link i (0-based) spans from joint i to joint i + 1; the last
+    link ends at the tool tip (site ``ee``).
+    """
+
+    path: str
+    model: mujoco.MjModel
+    lengths: np.ndarray  # (n,)
+    base: np.ndarray  # (2,) position of joint 1
+    base_yaw: float  # rotation of body link1 about z
+    joint_ids: np.ndarray  # (n,)
+    qpos_adr: np.ndarray  # (n,)
+    dof_adr: np.ndarray  # (n,)
+    actuator_ids: np.ndarray  # (n,)
+    body_ids: np.ndarray  # (n,)
+    link_geom_ids: np.ndarray  # (n,)
+    capsule_start: np.ndarray  # (n,) capsule segment start along its link's x axis
+    capsule_end: np.ndarray  # (n,) capsule segment end along its link's x axis
+    capsule_radius: np.ndarray  # (n,)
+    ee_site_id: int
+    ccp_site_ids: np.ndarray  # (c,)
+    ccp_links: np.ndarray  # (c,) 0-based link index of each CCP
+    ccp_offsets: np.ndarray  # (c,) distance of each CCP from its link's joint
+    obstacle_geom_id: int
+    obstacle_centre: np.ndarray  # (2,)
+    obstacle_radius: float
+    home: np.ndarray  # (n,)
+    contour_alpha0: float
+    contour_phi0: float
+    contour_step: float
+    contour_steps: int
+
+    @property
+    def n(self) -> int:
+        return len(self.lengths)
+
+    @property
+    def name(self) -> str:
+        return Path(self.path).stem
+
+    def make_data(self, q: np.ndarray | None = None) -> mujoco.MjData:
+        """A scratch MjData at ``q`` (default: home), kinematics computed."""
+        data = mujoco.MjData(self.model)
+        data.qpos[self.qpos_adr] = self.home if q is None else q
+        data.ctrl[self.actuator_ids] = data.qpos[self.qpos_adr]
+        mujoco.mj_forward(self.model, data)
+        return data
+
+
+def load_arm(path: str | Path = DEFAULT_MODEL) -> Arm:
+    """Load and validate a model; raise ModelError naming the problem and the element."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"model file not found: {path}")
+    try:
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unknown error"
+        raise ModelError(f"cannot load model {path}: {first}") from None
+    return _read_arm(model, str(path))
+
+
+def load_arm_from_string(xml: str, name: str = "<string>") -> Arm:
+    """Like load_arm, for MJCF text (tests and generated models)."""
+    try:
+        model = mujoco.MjModel.from_xml_string(xml)
+    except ValueError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unknown error"
+        raise ModelError(f"cannot load model {name}: {first}") from None
+    return _read_arm(model, name)
+
+
+def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
+    return mujoco.mj_name2id(model, obj, name)
+
+
+def _require(model: mujoco.MjModel, obj: mujoco.mjtObj, kind: str, name: str) -> int:
+    idx = _id(model, obj, name)
+    if idx < 0:
+        raise ModelError(f"model has no {kind} named '{name}' (SPEC §4)")
+    return idx
+
+
+def _z_axis(quat: np.ndarray) -> np.ndarray:
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    return mat.reshape(3, 3)[:, 2]
+
+
+def _x_axis(quat: np.ndarray) -> np.ndarray:
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    return mat.reshape(3, 3)[:, 0]
+
+
+def _read_chain(model: mujoco.MjModel) -> int:
+    n = 0
+    while _id(model, mujoco.mjtObj.mjOBJ_JOINT, f"joint{n + 1}") >= 0:
+        n += 1
+    if n < 2:
+        raise ModelError("model has no hinge joints 'joint1', 'joint2', ... (SPEC §4 needs at least 2)")
+    return n
+
+
+def _read_arm(model: mujoco.MjModel, path: str) -> Arm:
+    n = _read_chain(model)
+    obj = mujoco.mjtObj
+    joint_ids, body_ids, geom_ids, act_ids = [], [], [], []
+    for i in range(1, n + 1):
+        jid = _require(model, obj.mjOBJ_JOINT, "joint", f"joint{i}")
+        bid = _require(model, obj.mjOBJ_BODY, "body", f"link{i}")
+        gid = _require(model, obj.mjOBJ_GEOM, "geom", f"link{i}")
+        aid = _require(model, obj.mjOBJ_ACTUATOR, "actuator", f"joint{i}")
+        if model.jnt_type[jid] != mujoco.mjtJoint.mjJNT_HINGE:
+            raise ModelError(f"joint 'joint{i}' must be a hinge")
+        if model.jnt_bodyid[jid] != bid:
+            raise ModelError(f"joint 'joint{i}' must belong to body 'link{i}'")
+        if not np.allclose(model.jnt_axis[jid], [0, 0, 1], atol=1e-9):
+            raise ModelError(f"joint 'joint{i}' must turn about +z, its axis is {model.jnt_axis[jid]}")
+        if not np.allclose(model.jnt_pos[jid], 0, atol=_PLANAR_TOL):
+            raise ModelError(f"joint 'joint{i}' must sit at the origin of body 'link{i}'")
+        if i > 1 and model.body_parentid[bid] != body_ids[-1]:
+            raise ModelError(f"body 'link{i}' must be a child of body 'link{i - 1}'")
+        if i == 1 and model.body_parentid[bid] != 0:
+            raise ModelError("body 'link1' must be a child of the world body")
+        if model.geom_bodyid[gid] != bid or model.geom_type[gid] != mujoco.mjtGeom.mjGEOM_CAPSULE:
+            raise ModelError(f"geom 'link{i}' must be a capsule on body 'link{i}'")
+        if model.actuator_trntype[aid] != mujoco.mjtTrn.mjTRN_JOINT or model.actuator_trnid[aid, 0] != jid:
+            raise ModelError(f"actuator 'joint{i}' must drive joint 'joint{i}'")
+        if not model.actuator_biasprm[aid, 1] < 0:
+            raise ModelError(f"actuator 'joint{i}' must be a position actuator (kp > 0)")
+        joint_ids.append(jid)
+        body_ids.append(bid)
+        geom_ids.append(gid)
+        act_ids.append(aid)
+    if model.nu != n or model.njnt != n:
+        raise ModelError(f"model must have exactly {n} joints and {n} actuators, it has "
+                         f"{model.njnt} and {model.nu}")
+
+    lengths = np.empty(n)
+    for i in range(1, n):
+        bid = body_ids[i]
+        pos, quat = model.body_pos[bid], model.body_quat[bid]
+        if abs(pos[1]) > _PLANAR_TOL or abs(pos[2]) > _PLANAR_TOL or not np.allclose(quat, [1, 0, 0, 0]):
+            raise ModelError(f"body 'link{i + 1}' must sit on the x axis of 'link{i}' with no rotation")
+        lengths[i - 1] = pos[0]
+    ee = _require(model, obj.mjOBJ_SITE, "site", "ee")
+    if model.site_bodyid[ee] != body_ids[-1]:
+        raise ModelError(f"site 'ee' must be on body 'link{n}'")
+    if abs(model.site_pos[ee][1]) > _PLANAR_TOL or abs(model.site_pos[ee][2]) > _PLANAR_TOL:
+        raise ModelError(f"site 'ee' must sit on the x axis of 'link{n}'")
+    lengths[n - 1] = model.site_pos[ee][0]
+    if np.any(lengths <= 0):
+        bad = int(np.argmax(lengths <= 0)) + 1
+        raise ModelError(f"link {bad} has length {lengths[bad - 1]:g} m; links must be longer than 0")
+
+    base_pos = model.body_pos[body_ids[0]]
+    base_x = _x_axis(model.body_quat[body_ids[0]])
+    if not np.allclose(_z_axis(model.body_quat[body_ids[0]]), [0, 0, 1], atol=1e-9):
+        raise ModelError("body 'link1' may only be rotated about z")
+    base_yaw = math.atan2(base_x[1], base_x[0])
+
+    cap_start, cap_end, cap_rad = np.empty(n), np.empty(n), np.empty(n)
+    for i, gid in enumerate(geom_ids):
+        axis = _z_axis(model.geom_quat[gid])
+        half = model.geom_size[gid][1]
+        ends = np.array([model.geom_pos[gid] - half * axis, model.geom_pos[gid] + half * axis])
+        if np.any(np.abs(ends[:, 1:]) > 1e-6):
+            raise ModelError(f"geom 'link{i + 1}' must lie along the x axis of body 'link{i + 1}'")
+        cap_start[i], cap_end[i] = np.sort(ends[:, 0])
+        cap_rad[i] = model.geom_size[gid][0]
+
+    ccp_ids, ccp_links, ccp_off = [], [], []
+    while (sid := _id(model, obj.mjOBJ_SITE, f"ccp{len(ccp_ids) + 1}")) >= 0:
+        bid = int(model.site_bodyid[sid])
+        if bid not in body_ids:
+            raise ModelError(f"site 'ccp{len(ccp_ids) + 1}' must be on one of the link bodies")
+        if np.any(np.abs(model.site_pos[sid][1:]) > _PLANAR_TOL):
+            raise ModelError(f"site 'ccp{len(ccp_ids) + 1}' must lie on its link's x axis")
+        ccp_ids.append(sid)
+        ccp_links.append(body_ids.index(bid))
+        ccp_off.append(model.site_pos[sid][0])
+    if not ccp_ids:
+        raise ModelError("model has no site named 'ccp1' (SPEC §4: the configuration control points)")
+
+    og = _require(model, obj.mjOBJ_GEOM, "geom", "obstacle")
+    if model.geom_type[og] != mujoco.mjtGeom.mjGEOM_CYLINDER:
+        raise ModelError("geom 'obstacle' must be a cylinder")
+    if model.geom_bodyid[og] != 0:
+        raise ModelError("geom 'obstacle' must be fixed in the world body")
+    if not np.allclose(np.abs(_z_axis(model.geom_quat[og])), [0, 0, 1], atol=1e-9):
+        raise ModelError("geom 'obstacle' must be a cylinder along z")
+    if model.geom_size[og][1] < MIN_OBSTACLE_HALF_HEIGHT - 1e-12:
+        raise ModelError(f"geom 'obstacle' has half-height {model.geom_size[og][1]:g} m; it must be at "
+                         f"least {MIN_OBSTACLE_HALF_HEIGHT} m")
+    centre = model.geom_pos[og][:2].copy()
+    radius = float(model.geom_size[og][0])
+
+    key = _require(model, obj.mjOBJ_KEY, "keyframe", "home")
+    qadr = model.jnt_qposadr[joint_ids]
+    home = model.key_qpos[key][qadr].copy()
+    if not np.allclose(model.key_ctrl[key][act_ids], home, atol=1e-9):
+        raise ModelError("keyframe 'home' must have ctrl equal to qpos")
+
+    def numeric(name: str) -> float | None:
+        nid = _id(model, obj.mjOBJ_NUMERIC, name)
+        if nid < 0:
+            return None
+        if model.numeric_size[nid] != 1:
+            raise ModelError(f"custom numeric '{name}' must hold one number")
+        return float(model.numeric_data[model.numeric_adr[nid]])
+
+    data = mujoco.MjData(model)
+    data.qpos[qadr] = home
+    mujoco.mj_kinematics(model, data)
+    tip = data.site_xpos[ee][:2].copy()
+    xmat = data.site_xmat[ee]
+    tip_angle = math.atan2(xmat[3], xmat[0])
+    alpha0 = numeric("contour_alpha0")
+    if alpha0 is None:
+        alpha0 = math.atan2(tip[1] - centre[1], tip[0] - centre[0])
+    phi0 = numeric("contour_phi0")
+    if phi0 is None:
+        phi0 = base_yaw + float(np.sum(home))
+    step = numeric("contour_step")
+    step = DEFAULT_STEP if step is None else step
+    steps_f = numeric("contour_steps")
+    steps = DEFAULT_STEPS if steps_f is None else int(round(steps_f))
+    if steps_f is not None and (steps_f != steps or steps < 1):
+        raise ModelError(f"custom numeric 'contour_steps' must be a whole number ≥ 1, it is {steps_f:g}")
+    if not math.isfinite(step) or step == 0:
+        raise ModelError(f"custom numeric 'contour_step' must be a non-zero angle, it is {step:g}")
+
+    start = centre + radius * np.array([math.cos(alpha0), math.sin(alpha0)])
+    off = float(np.linalg.norm(tip - start))
+    if off > HOME_POSITION_TOL:
+        raise ModelError(
+            f"keyframe 'home' puts the tool tip at ({tip[0]:.4f}, {tip[1]:.4f}), {off * 1e3:.1f} mm from "
+            f"the contour start ({start[0]:.4f}, {start[1]:.4f}); at most {HOME_POSITION_TOL * 1e3:g} mm")
+    dphi = abs(math.remainder(tip_angle - phi0, 2 * math.pi))
+    if dphi > HOME_ANGLE_TOL:
+        raise ModelError(
+            f"keyframe 'home' puts the tool at {math.degrees(tip_angle):.2f}°, "
+            f"{math.degrees(dphi):.2f}° from contour_phi0; at most {math.degrees(HOME_ANGLE_TOL):g}°")
+
+    _check_reach(lengths, model.body_pos[body_ids[0]][:2], centre, radius, alpha0, phi0, step, steps)
+
+    return Arm(
+        path=path, model=model, lengths=lengths, base=base_pos[:2].copy(), base_yaw=base_yaw,
+        joint_ids=np.array(joint_ids), qpos_adr=np.array(qadr), dof_adr=model.jnt_dofadr[joint_ids].copy(),
+        actuator_ids=np.array(act_ids), body_ids=np.array(body_ids), link_geom_ids=np.array(geom_ids),
+        capsule_start=cap_start, capsule_end=cap_end, capsule_radius=cap_rad, ee_site_id=ee,
+        ccp_site_ids=np.array(ccp_ids), ccp_links=np.array(ccp_links), ccp_offsets=np.array(ccp_off),
+        obstacle_geom_id=og, obstacle_centre=centre, obstacle_radius=radius, home=home,
+        contour_alpha0=alpha0, contour_phi0=phi0, contour_step=step, contour_steps=steps,
+    )
+
+
+def _check_reach(lengths, base, centre, radius, alpha0, phi0, step, steps) -> None:
+    """Every reference's wrist point (the tip minus the tool) must lie in the annulus the other
+    links reach; otherwise no configuration meets the pose and every method would fail."""
+    k = np.arange(steps + 1)
+    alpha = alpha0 + k * step
+    phi = phi0 + k * step
+    tip = centre + radius * np.stack([np.cos(alpha), np.sin(alpha)], axis=1)
+    wrist = tip - lengths[-1] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    dist = np.linalg.norm(wrist - base, axis=1)
+    inner = lengths[:-1]
+    outer = float(inner.sum())
+    inner_r = max(0.0, float(inner.max() - (outer - inner.max())))
+    bad = np.flatnonzero((dist > outer - 1e-9) | (dist < inner_r + 1e-9))
+    if bad.size:
+        kb = int(bad[0])
+        raise ModelError(
+            f"contour leaves the arm's reach at step {kb}: the wrist point is {dist[kb]:.4f} m from the base, "
+            f"links 1-{len(lengths) - 1} reach {inner_r:.4f} to {outer:.4f} m")
