@@ -1,10 +1,13 @@
 """mjredund: redundancy resolution with obstacle avoidance for a planar arm, on MuJoCo."""
 
+import ctypes.util
 import os
 
-# MuJoCo picks its GL backend at import time; off-screen EGL is the only one that works on a
-# headless machine, so default to it unless the user chose another (MUJOCO.md).
-os.environ.setdefault("MUJOCO_GL", "egl")
+# MuJoCo picks its GL backend at import time, and `import mujoco` itself fails when the chosen
+# backend's library is missing (MUJOCO.md). Off-screen EGL is what works on a headless machine, so it
+# is the default where libEGL exists; elsewhere only rendering fails, with a message saying why.
+if "MUJOCO_GL" not in os.environ and ctypes.util.find_library("EGL"):
+    os.environ["MUJOCO_GL"] = "egl"
 
 from mjredund.errors import ModelError, MjRedundError, ParameterError  # noqa: E402
 from mjredund.model import Arm, load_arm  # noqa: E402
