@@ -9,7 +9,7 @@ import os
 if "MUJOCO_GL" not in os.environ and ctypes.util.find_library("EGL"):
     os.environ["MUJOCO_GL"] = "egl"
 
-from mjredund.errors import ModelError, MjRedundError, ParameterError  # noqa: E402
+from mjredund.errors import MjRedundError, ModelError, ParameterError  # noqa: E402
 from mjredund.model import Arm, load_arm  # noqa: E402
 
 __all__ = ["Arm", "ModelError", "MjRedundError", "ParameterError", "load_arm"]

@@ -1,0 +1,55 @@
+#!/usr/bin/env python
+"""Batch forward-kinematics throughput: 10 000 configurations, numpy vs. MuJoCo one at a time."""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mjredund import kinematics  # noqa: E402
+from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
+
+
+def best_of(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--model", default=str(DEFAULT_MODEL))
+    p.add_argument("--count", type=int, default=10_000)
+    p.add_argument("--repeats", type=int, default=50)
+    args = p.parse_args(argv)
+    arm = load_arm(args.model)
+    q = np.random.default_rng(0).uniform(-np.pi, np.pi, (args.count, arm.n))
+    pose = best_of(lambda: kinematics.tool_pose(arm, q), args.repeats)
+    joints = best_of(lambda: kinematics.joint_positions(arm, q), args.repeats)
+    jac = best_of(lambda: kinematics.pose_jacobian(arm, q), args.repeats)
+    data = mujoco.MjData(arm.model)
+
+    def mujoco_loop():
+        for qi in q[:1000]:
+            data.qpos[arm.qpos_adr] = qi
+            mujoco.mj_kinematics(arm.model, data)
+
+    mj = best_of(mujoco_loop, 3) * args.count / 1000
+    print(f"batch FK of {args.count} configurations (best of {args.repeats}):")
+    print(f"  tool pose         {pose * 1e3:8.3f} ms   (target < 2 ms)")
+    print(f"  joint positions   {joints * 1e3:8.3f} ms")
+    print(f"  pose Jacobian     {jac * 1e3:8.3f} ms")
+    print(f"  mj_kinematics loop {mj * 1e3:7.3f} ms   (baseline: {mj / pose:.0f}× slower than batch tool pose)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
