@@ -12,11 +12,9 @@ from typing import Any
 import numpy as np
 
 from mjredund.clearance import MujocoProbe
-from mjredund.solvers.base import Problem, Result
+from mjredund.solvers.base import TOOL_CLEARANCE, Problem, Result
 from mjredund.task import MAX_JOINT_STEP, pose_error
 
-# The tool rides on the contour by design; it may dip this far into the obstacle (SPEC §3).
-TOOL_PENETRATION_LIMIT = -0.5e-3  # [m]
 # mj_geomDistance and the closed form agree to ~1e-11; a solver that keeps exactly d0 must pass.
 _CLEARANCE_SLACK = 1e-9  # [m]
 
@@ -80,10 +78,10 @@ def _broken_requirement(problem: Problem, q, err, link, tool) -> str | None:
         k, i = (int(v) for v in np.argwhere(bad)[0])
         return (f"step {k}: link {i + 1} is {link[k, i] * 1e3:.2f} mm from the obstacle "
                 f"(MuJoCo), {'needs > 0' if need == 0 else f'needs ≥ {need * 1e3:g} mm'}")
-    if (tool < TOOL_PENETRATION_LIMIT).any():
-        k = int(np.argmax(tool < TOOL_PENETRATION_LIMIT)) + 1
+    if (tool < TOOL_CLEARANCE).any():
+        k = int(np.argmax(tool < TOOL_CLEARANCE)) + 1
         return (f"step {k}: the tool is {-tool[k - 1] * 1e3:.2f} mm inside the obstacle "
-                f"(at most {-TOOL_PENETRATION_LIMIT * 1e3:g} mm)")
+                f"(at most {-TOOL_CLEARANCE * 1e3:g} mm)")
     return None
 
 

@@ -18,6 +18,8 @@ from mjredund.task import MAX_JOINT_STEP, TOLERANCE, pose_error, references, wit
 CLEARANCE_MODES = ("ccp", "links")
 CCP_D0 = 0.015  # [m] paper's d0, CCP to obstacle surface (ccp mode)
 LINK_D0 = 0.010  # [m] surface clearance of links 1..n-1 (links mode; SPEC §3)
+# The tool rides on the contour by design; its capsule may dip this far into the obstacle (SPEC §3).
+TOOL_CLEARANCE = -0.5e-3  # [m]
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,238 @@
+"""The GA strategy: operators, the fused evaluator vs. the problem's own, generations, seeds, the seed task."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from mjredund import clearance
+from mjredund.errors import ParameterError
+from mjredund.solvers import ga
+from mjredund.solvers import ga_operators as ops
+from mjredund.solvers.base import Problem
+from mjredund.task import within_tolerance
+
+RAD = math.radians
+
+
+@pytest.fixture(scope="module")
+def runs(arm):
+    """One full circle per mode at the default settings and seed 7 (the expensive part, shared)."""
+    return {mode: ga.solve(Problem(arm, mode), None, np.random.default_rng(7)) for mode in ("ccp", "links")}
+
+
+def _box(arm):
+    half = ga.GAParams().box(arm.n)
+    return arm.home - half, arm.home + half
+
+
+# --- operators -------------------------------------------------------------------------------------
+
+def test_bounce_back_reflects_into_the_box_and_keeps_inner_points():
+    rng = np.random.default_rng(0)
+    lo, hi = np.array([-1.0, 0.0, 2.0]), np.array([1.0, 0.5, 2.1])
+    x = rng.normal(0.0, 5.0, (1000, 3))
+    y = ops.bounce_back(x, lo, hi)
+    assert y.shape == x.shape and np.all((y >= lo) & (y <= hi))
+    inside = np.all((x >= lo) & (x <= hi), axis=1)
+    np.testing.assert_array_equal(y[inside], x[inside])
+    # A small overshoot is mirrored at the bound it crossed.
+    np.testing.assert_allclose(ops.bounce_back(np.array([[1.25, -0.1, 2.05]]), lo, hi), [[0.75, 0.1, 2.05]])
+
+
+def test_mut_gauss_stays_in_bounds_and_changes_every_row():
+    rng = np.random.default_rng(1)
+    lo, hi = -np.ones(4), np.ones(4)
+    x = ops.uniform_population(lo, hi, 200, rng)
+    y = ops.mut_gauss(x, np.full(4, 0.5), 0.0, lo, hi, rng)
+    assert y.shape == x.shape and np.all((y >= lo) & (y <= hi))
+    # rate 0: exactly one gene per row moves.
+    assert np.all(np.sum(y != x, axis=1) == 1)
+
+
+def test_single_point_crossover_takes_a_prefix_from_a_and_the_rest_from_b():
+    rng = np.random.default_rng(2)
+    a, b = np.zeros((500, 4)), np.ones((500, 4))
+    child = ops.crossover_single_point(a, b, rng)
+    assert child.shape == (500, 4)
+    cut = np.sum(child == 0.0, axis=1)
+    assert set(cut) == {1, 2, 3}  # never a plain copy of a parent
+    np.testing.assert_array_equal(child, np.arange(4) >= cut[:, None])
+
+
+def test_deb_rank_puts_feasible_first_by_fitness_then_infeasible_by_violation():
+    f = np.array([5.0, 1.0, 0.5, 3.0, 2.0])
+    cv = np.array([0.0, 0.0, 2.0, 0.0, 0.1])
+    rank = ops.deb_rank(f, cv)
+    np.testing.assert_array_equal(np.argsort(rank), [1, 3, 0, 4, 2])
+
+
+def test_tournament_winner_is_the_best_entrant():
+    rng = np.random.default_rng(3)
+    rank = rng.permutation(50)
+    win = ops.tournament(rank, 1000, 50, rng)  # 50 draws from 50: the winner is rarely not the best
+    assert np.mean(rank[win] == 0) > 0.6
+    assert ops.tournament(rank, 10, 1, rng).shape == (10,)
+
+
+# --- the evaluator against the problem's own functions ------------------------------------------------
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_fused_evaluator_equals_problem_functions(arm, mode):
+    problem = Problem(arm, mode)
+    rng = np.random.default_rng(4)
+    x = arm.home + rng.uniform(-0.3, 0.3, (64, arm.n))
+    ev = ga.StepEvaluator(problem, 5, arm.home)
+    f, g = ev.evaluate(x)
+    np.testing.assert_allclose(f, np.sum(np.abs(x - arm.home), axis=1), atol=1e-15)
+    np.testing.assert_allclose(g[:, :3], np.abs(problem.pose_error(x, 5)) - problem.tolerance, atol=1e-12)
+    np.testing.assert_allclose(g[:, 3], problem.d0 - problem.distances(x).min(axis=1), atol=1e-12)
+    np.testing.assert_allclose(g[:, 4], ga.TOOL_CLEARANCE - clearance.link_distances(arm, x)[:, -1], atol=1e-12)
+
+
+def test_repair_lands_on_the_reference_which_random_sampling_almost_never_does(arm):
+    ev = ga.StepEvaluator(Problem(arm), 1, arm.home)
+    lo, hi = _box(arm)
+    x = ops.uniform_population(lo, hi, 20000, np.random.default_rng(5))
+    raw = within_tolerance(ev._pose_error(*_pick(ev._fk(x))), ev.tol)
+    fixed = ev.repair(x, 2)
+    rep = within_tolerance(ev._pose_error(*_pick(ev._fk(fixed))), ev.tol)
+    assert raw.mean() < 1e-3 and rep.mean() > 0.999
+
+
+def _pick(fk):
+    s, _, _, jx, jy = fk
+    return s, jx, jy
+
+
+# --- generations: bounds and elitism ----------------------------------------------------------------
+
+@pytest.mark.parametrize("repair", [True, False])
+def test_every_generation_keeps_bounds_and_elites(arm, repair):
+    params = ga.GAParams(repair=repair)
+    ev = ga.StepEvaluator(Problem(arm, "ccp"), 1, arm.home)
+    lo, hi = _box(arm)
+    gens = list(itertools.islice(ga.evolve(ev, lo, hi, params, np.random.default_rng(6)), 40))
+    for prev, cur in itertools.pairwise(gens):
+        assert cur.x.shape == (params.population, arm.n)
+        assert np.all((cur.x >= lo) & (cur.x <= hi))
+        elite = np.argsort(prev.rank)[:params.elite]
+        np.testing.assert_array_equal(cur.x[:params.elite], prev.x[elite])
+        # The best never gets worse under Deb's order.
+        b0, b1 = np.argmin(prev.rank), np.argmin(cur.rank)
+        key0 = (prev.violation[b0] > 0, prev.violation[b0] if prev.violation[b0] > 0 else prev.fitness[b0])
+        key1 = (cur.violation[b1] > 0, cur.violation[b1] if cur.violation[b1] > 0 else cur.fitness[b1])
+        assert key1 <= key0
+        # The scores are those of the individuals.
+        f, g = ev.evaluate(cur.x)
+        np.testing.assert_array_equal(f, cur.fitness)
+        np.testing.assert_array_equal(g, cur.g)
+    assert np.all(gens[0].x >= lo) and np.all(gens[0].x <= hi)
+    if repair:
+        assert gens[-1].violation[np.argmin(gens[-1].rank)] == 0.0
+
+
+# --- seeds ------------------------------------------------------------------------------------------
+
+def test_same_seed_same_references_other_seed_different(arm, runs):
+    problem = Problem(arm, "ccp")
+    again = ga.solve(problem, None, np.random.default_rng(7))
+    np.testing.assert_array_equal(again.q, runs["ccp"].q)
+    np.testing.assert_array_equal(again.iterations, runs["ccp"].iterations)
+    other = ga.solve(problem, None, np.random.default_rng(8))
+    assert other.success and not np.array_equal(other.q, runs["ccp"].q)
+
+
+def test_no_rng_means_the_documented_default_seed(arm):
+    problem = Problem(arm, "ccp", references=Problem(arm).references[:6])
+    a = ga.solve(problem)
+    b = ga.solve(problem, None, np.random.default_rng(ga.DEFAULT_SEED))
+    np.testing.assert_array_equal(a.q, b.q)
+
+
+# --- the seed task, verified by MuJoCo -----------------------------------------------------------------
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_seed_task(arm, runs, mode):
+    res = runs[mode]
+    assert res.success, res.message
+    assert res.q.shape == (arm.contour_steps + 1, arm.n)
+    assert len(res.iterations) == arm.contour_steps and np.all(res.iterations >= 1)
+    problem = Problem(arm, mode)
+    probe = clearance.MujocoProbe(arm).evaluate(res.q)
+    err = probe["pose"][1:] - problem.references[1:]
+    err[:, 2] = (err[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    assert np.all(within_tolerance(err, problem.tolerance))
+    assert np.all(np.abs(np.diff(res.q, axis=0)) <= ga.GAParams().box(arm.n) + 1e-12)
+    links = probe["links"][1:]
+    assert links[:, -1].min() >= ga.TOOL_CLEARANCE  # SPEC §3: the tool at most 0.5 mm in
+    if mode == "ccp":
+        assert np.abs(np.diff(res.q, axis=0)).sum() <= 13.49  # the paper's GA
+        assert probe["ccp"][1:].min() >= problem.d0
+        assert links[:, :-1].min() > 0.0
+    else:
+        assert links[:, :-1].min() >= problem.d0
+
+
+def test_five_link_arm_gets_the_documented_default_box(arm5):
+    params = ga.GAParams()
+    np.testing.assert_allclose(params.box(5), ga.DEFAULT_DELTA_THETA)
+    problem = Problem(arm5, "links", references=Problem(arm5).references[:11])
+    res = ga.solve(problem, params, np.random.default_rng(0))
+    assert res.success, res.message
+    assert clearance.MujocoProbe(arm5).evaluate(res.q)["links"][1:, :-1].min() >= problem.d0
+
+
+# --- failures name the step and the constraint ---------------------------------------------------------
+
+class _FarProblem(Problem):
+    """A clearance no configuration near the obstacle can keep."""
+
+    @property
+    def d0(self) -> float:
+        return 0.2
+
+
+def test_impossible_clearance_stops_at_step_one_naming_it(arm):
+    res = ga.solve(_FarProblem(arm, "ccp"), ga.GAParams(max_generations=10), np.random.default_rng(0))
+    assert not res.success and res.failed_step == 1 and len(res.q) == 1
+    assert res.message.startswith("step 1: no individual satisfies the constraints after 10 generations")
+    assert "the best breaks: CCP clearance" in res.message and "< d0 = 200 mm" in res.message
+    assert "pose" not in res.message
+
+
+def test_unreachable_box_stops_naming_the_pose(arm):
+    params = ga.GAParams(max_generations=10, delta_theta=(RAD(0.1),) * 4)
+    res = ga.solve(Problem(arm, "links"), params, np.random.default_rng(0))
+    assert not res.success and res.failed_step == 1
+    assert "the best breaks: pose outside ε_d" in res.message and "link clearance" not in res.message
+
+
+# --- parameters -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"population": 1}, "`population` must be an integer ≥ 2, it is 1"),
+    ({"tournament": 0}, "`tournament` must be an integer ≥ 1, it is 0"),
+    ({"elite": 50}, "`elite` must be an integer in [0, population), it is 50"),
+    ({"crossover_fraction": 1.5}, "`crossover_fraction` must be in the range [0, 1], it is 1.5"),
+    ({"mutation_scale": -0.1}, "`mutation_scale` must be a number ≥ 0, it is -0.1"),
+    ({"max_generations": 2.5}, "`max_generations` must be an integer ≥ 1, it is 2.5"),
+    ({"delta_theta": (0.1, 0.5)}, "`delta_theta` must hold numbers in (0, 10°] [rad], it is (0.1, 0.5)"),
+])
+def test_parameter_messages(kwargs, message):
+    with pytest.raises(ParameterError) as info:
+        ga.GAParams(**kwargs)
+    assert str(info.value) == message
+
+
+def test_box_of_the_wrong_length_is_refused(arm):
+    with pytest.raises(ParameterError) as info:
+        ga.solve(Problem(arm), ga.GAParams(delta_theta=(0.05,) * 3))
+    assert str(info.value) == "`delta_theta` has 3 entries, the arm has 4 joints"
+
+
+def test_paper_box_for_the_seed_arm():
+    np.testing.assert_allclose(np.degrees(ga.GAParams().box(4)), [4, 7, 8, 4])
