@@ -1,0 +1,97 @@
+#!/usr/bin/env python
+"""Reproduction table: the paper's figures against ours, per method and clearance mode.
+
+Every figure is recomputed by MuJoCo from the joint references (results.reference_record); the table is
+printed and written as Markdown into README.md between the reproduction markers.
+"""
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+import numpy as np  # noqa: E402
+
+from mjredund.errors import MjRedundError  # noqa: E402
+from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
+from mjredund.results import reference_record, write_json  # noqa: E402
+from mjredund.solvers import CLEARANCE_MODES, METHODS, Problem, get_solver  # noqa: E402
+from mjredund.table import markdown_table, text_table  # noqa: E402
+
+# Total joint displacement the paper reports (§5), CCP mode only [rad].
+PAPER_TOTAL = {"gpm-mxdc": 18.2, "gpm-rpf": 15.06, "ejm": 19.3, "ga": 13.49}
+HEADERS = ["method", "mode", "paper Σ|Δθ|", "ours Σ|Δθ|", "gap", "max pos err mm", "max ori err °",
+           "min CCP mm", "min link mm", "median ms/step", "iter/step", "ok"]
+START, END = "<!-- reproduction:start -->", "<!-- reproduction:end -->"
+
+
+def run(model: str, modes, methods, seed: int, progress=True) -> list[dict]:
+    arm = load_arm(model)
+    records = []
+    for mode in modes:
+        problem = Problem(arm, mode)
+        for m in methods:
+            if progress:
+                print(f"{m} ({mode})…", file=sys.stderr, flush=True)
+            result = get_solver(m)(problem, None, np.random.default_rng(seed))
+            records.append(reference_record(problem, result, seed))
+    return records
+
+
+def rows(records: list[dict]) -> list[list]:
+    optimum = {r["clearance_mode"]: r["total_joint_displacement"] for r in records
+               if r["method"] == "optimal" and r["success"]}
+    out = []
+    for r in records:
+        total = r["total_joint_displacement"]
+        opt = optimum.get(r["clearance_mode"])
+        out.append([
+            r["method"], r["clearance_mode"],
+            PAPER_TOTAL.get(r["method"]) if r["clearance_mode"] == "ccp" else None,
+            round(total, 2), round(total / opt, 3) if opt else None,
+            round(r["max_position_error"] * 1e3, 4), round(np.degrees(r["max_orientation_error"]), 4),
+            round(r["min_ccp_clearance"] * 1e3, 2), round(r["min_link_clearance"] * 1e3, 2),
+            round(float(np.median(r["step_times"])) * 1e3, 3),
+            round(float(np.median(r["iterations"])), 1) if r["iterations"] else None,
+            bool(r["success"]),
+        ])
+    return out
+
+
+def write_readme(readme: Path, table: str) -> None:
+    text = readme.read_text()
+    block = f"{START}\n{table}\n{END}"
+    if START in text and END in text:
+        text = re.sub(re.escape(START) + ".*?" + re.escape(END), lambda _: block, text, flags=re.S)
+    else:
+        text = text.rstrip("\n") + f"\n\n{block}\n"
+    readme.write_text(text)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", default=str(DEFAULT_MODEL))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", metavar="PATH", help="also write every record as JSON")
+    p.add_argument("--no-readme", action="store_true", help="print only; leave README.md alone")
+    args = p.parse_args(argv)
+    try:
+        records = run(args.model, CLEARANCE_MODES, list(METHODS), args.seed)
+    except MjRedundError as exc:
+        print(f"compare.py: error: {exc}", file=sys.stderr)
+        return 2
+    table = rows(records)
+    print(text_table(HEADERS, table))
+    if args.json:
+        write_json(args.json, records)
+    if not args.no_readme:
+        write_readme(ROOT / "README.md", markdown_table(HEADERS, table))
+        print("README.md: reproduction table updated")
+    return 0 if all(r["success"] for r in records) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

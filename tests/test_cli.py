@@ -1,0 +1,106 @@
+"""The command line: bad input exits 2 with one line and writes nothing; the JSON record's figures
+equal an independent recomputation from its own joint trajectory."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import SEED_XML
+
+from mjredund import clearance, kinematics
+from mjredund.cli import main
+from mjredund.model import load_arm
+from mjredund.task import pose_error, references
+
+ROOT = Path(__file__).resolve().parents[1]
+SPEC_KEYS = {"method", "model", "clearance_mode", "params", "seed", "joint_references", "total_joint_displacement",
+             "max_position_error", "max_orientation_error", "min_ccp_clearance", "min_link_clearance",
+             "solve_time", "step_times", "success", "message"}
+
+
+def _run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--method", "nope"], "run.py: error: Unknown method 'nope'; valid: gpm-mxdc, gpm-rpf, ejm, ga, optimal, all"),
+    (["--method", "ga", "--model", "missing.xml"], "run.py: error: model file not found: missing.xml"),
+    (["--method", "ga", "--render", "--no-sim"], "run.py: error: --render shows the simulated motion; drop --no-sim"),
+    (["--method", "ga", "--step-time", "0"],
+     "run.py: error: --step-time must be a positive number of seconds, it is 0"),
+])
+def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path, argv, message):
+    out_json = tmp_path / "r.json"
+    code, _, err = _run(capsys, *argv, "--json", str(out_json), "--quiet")
+    assert code == 2
+    assert err.strip() == message
+    assert not out_json.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_models_that_break_the_conventions_exit_2(capsys, tmp_path):
+    broken = tmp_path / "broken.xml"
+    broken.write_text(SEED_XML.replace('pos="0.2 0 0" size="0.03 0.1"', 'pos="0 0.2 0" size="0.03 0.1"'))
+    code, _, err = _run(capsys, "--method", "ga", "--model", str(broken), "--quiet")
+    assert code == 2
+    assert err.startswith("run.py: error: keyframe 'home' puts the tool tip at (0.2291, -0.0009), 282.9 mm")
+    assert err.count("\n") == 1
+    malformed = tmp_path / "malformed.xml"
+    malformed.write_text("<mujoco><worldbody>")
+    code, _, err = _run(capsys, "--method", "ga", "--model", str(malformed), "--quiet")
+    assert code == 2 and err.startswith("run.py: error: cannot load model") and err.count("\n") == 1
+
+
+def test_argparse_errors_are_one_line():
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "run.py"), "--method", "ga", "--clearance", "x"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "run.py: error: argument --clearance: invalid choice: 'x' (choose from 'ccp', 'links')"]
+
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_json_figures_equal_an_independent_recomputation(capsys, tmp_path, mode):
+    path = tmp_path / "ga.json"
+    code, out, _ = _run(capsys, "--method", "ga", "--no-sim", "--clearance", mode, "--json", str(path), "--quiet")
+    assert code == 0, out
+    rec = json.loads(path.read_text())
+    assert SPEC_KEYS <= rec.keys()
+    assert rec["method"] == "ga" and rec["clearance_mode"] == mode and rec["seed"] == 0 and rec["success"]
+    arm = load_arm()
+    q = np.array(rec["joint_references"])
+    assert q.shape == (arm.contour_steps + 1, arm.n)
+    np.testing.assert_array_equal(q[0], arm.home)
+    # Recomputed here with the numpy closed forms; the record's figures come from MuJoCo.
+    assert rec["total_joint_displacement"] == pytest.approx(np.abs(np.diff(q, axis=0)).sum(), rel=1e-12)
+    err = pose_error(kinematics.tool_pose(arm, q), references(arm))[1:]
+    assert rec["max_position_error"] == pytest.approx(np.abs(err[:, :2]).max(), abs=1e-12)
+    assert rec["max_orientation_error"] == pytest.approx(np.abs(err[:, 2]).max(), abs=1e-12)
+    assert rec["min_ccp_clearance"] == pytest.approx(clearance.ccp_distances(arm, q).min(), abs=1e-12)
+    assert rec["min_link_clearance"] == pytest.approx(clearance.link_distances(arm, q)[:, :-1].min(), abs=1e-9)
+    assert len(rec["step_times"]) == arm.contour_steps
+    assert rec["solve_time"] == pytest.approx(sum(rec["step_times"]))
+    assert "ga" in out and "yes" in out  # the summary table
+
+
+def test_a_broken_requirement_exits_1_naming_the_step(capsys, tmp_path):
+    # Links 20 mm thick: the 10 mm surface clearance of links mode cannot be kept all the way round.
+    thick = tmp_path / "thick.xml"
+    thick.write_text(SEED_XML.replace('<geom type="capsule" size="0.005" contype="1"',
+                                      '<geom type="capsule" size="0.02" contype="1"'))
+    path = tmp_path / "r.json"
+    code, _, err = _run(capsys, "--method", "ga", "--model", str(thick), "--clearance", "links", "--no-sim",
+                        "--json", str(path), "--quiet")
+    assert code == 1
+    assert re.search(r"^ga: FAILED: step \d+: .*link clearance", err, re.M)
+    rec = json.loads(path.read_text())
+    assert rec["success"] is False and re.match(r"step \d+: ", rec["message"])
+    assert len(rec["joint_references"]) == int(rec["message"].split()[1].rstrip(":"))
