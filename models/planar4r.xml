@@ -3,19 +3,28 @@
        Numbers and corrections: models/README.md. Conventions: SPEC §4. -->
   <compiler angle="radian" autolimits="true"/>
 
-  <option timestep="0.001" integrator="implicitfast"/>
+  <!-- Physics at 2 ms (25 steps per 50 ms reference step; implicitfast treats joint and servo damping
+       implicitly). simulate.py feeds the servos the discrete-time inverse dynamics of the reference path,
+       so the executed tool stays ~2 um / 0.002 deg from it (1 ms: 0.5 um; 5 ms: 0.02 mm / 0.02 deg), and a
+       6 s rollout verified at every step runs ~100x realtime on one core (1 ms: ~50x). -->
+  <option timestep="0.002" integrator="implicitfast"/>
 
   <visual>
     <global offwidth="1920" offheight="1080"/>
     <!-- No MSAA and no shadow map: 5 ms instead of 80 ms a frame on a CPU renderer (MUJOCO.md). -->
     <quality offsamples="0" shadowsize="0"/>
-    <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5"/>
+    <!-- Dim enough that the light table does not saturate to white and the grey obstacle stands out. -->
+    <headlight ambient="0.3 0.3 0.3" diffuse="0.3 0.3 0.3" specular="0.05 0.05 0.05"/>
   </visual>
 
   <default>
     <default class="planar4r">
       <joint type="hinge" axis="0 0 1" damping="0.01" armature="0.002"/>
-      <position kp="80" dampratio="2.5"/>
+      <!-- Servo stiffness for when the feed-forward's model is wrong: with the inertia in it off by 25 %,
+           kp = 400 keeps 8-degree-a-step motions within 0.3 mm / 0.07 deg of their path (kp = 80: 0.9 mm /
+           0.22 deg, out of spec). dampratio 2.5: overdamped (1 is underdamped on this chain, MUJOCO.md);
+           omega * timestep <= 0.9, stable. Joint damping and armature (motor inertia) as in the foundation. -->
+      <position kp="400" dampratio="2.5"/>
       <site type="sphere" size="0.004" group="3"/>
       <default class="link">
         <!-- Links collide with the obstacle only (contype 1 meets its conaffinity 1), never with each other. -->
@@ -32,8 +41,10 @@
   </default>
 
   <worldbody>
-    <camera name="top" pos="0.1 0 1" xyaxes="1 0 0 0 1 0" projection="orthographic" fovy="0.5"/>
-    <light name="sun" pos="0 0 2" dir="0 0 -1" directional="true" castshadow="false"/>
+    <!-- Orthographic top view; fovy is the vertical extent [m]: the whole contour task with room for the overlay. -->
+    <camera name="top" pos="0.11 0.01 1" xyaxes="1 0 0 0 1 0" projection="orthographic" fovy="0.4"/>
+    <light name="sun" pos="0 0 2" dir="0 0 -1" directional="true" castshadow="false" diffuse="0.3 0.3 0.3"
+           specular="0.1 0.1 0.1"/>
     <geom name="table" type="plane" pos="0 0 -0.02" size="0.5 0.5 0.01" rgba="0.93 0.93 0.9 1"
           contype="0" conaffinity="0"/>
 

@@ -1,0 +1,195 @@
+"""Independent verification of an executed motion: clearance, contacts and tracking, never a solver's word.
+
+Reads only the model (:class:`~mjredund.model.Arm`) and a :class:`~mjredund.simulate.Rollout`, i.e.
+what MuJoCo recorded at every physics step. Definitions:
+
+- Link clearance: ``mj_geomDistance`` of links 1..n−1 to the obstacle, surface to surface, minimum over
+  every physics step; the tool (link n) touches the contour by design and is reported apart.
+- Step k (k ≥ 1) is the motion from reference k − 1 to reference k, ``t ∈ ((k − 1) T, k T]``.
+- Tracking against the references: executed tool pose at ``t_k = k T`` against the task's x_d(k) (or,
+  without ``references``, the pose of ``q_refs[k]``), max over k ≥ 1; position error is the Euclidean
+  norm [m], orientation error the wrapped |Δφ| [rad].
+- Tracking against the reference path: executed tool pose against the forward kinematics of the
+  interpolated joint reference (simulate.py's module docstring), at every physics step.
+
+Requirement (``ok``): ccp mode, links 1..n−1 never touch (distance > 0 and no contact); links mode,
+≥ 9.5 mm everywhere (10 mm at the samples, 0.5 mm for interpolation and tracking between them) and no
+contact; in both, tracking against the reference path within 1 mm and 0.2°. The error against x_d is
+reported, not required: whether the references meet ε_d is the solver's requirement, checked where
+they are made.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mjredund import kinematics, simulate, task
+from mjredund.errors import ParameterError
+from mjredund.model import Arm
+
+CLEARANCE_MODES = ("ccp", "links")
+LINKS_MIN_CLEARANCE = 9.5e-3  # [m] links mode, whole executed motion
+PATH_POSITION_TOL = 1e-3  # [m] executed tool vs reference path
+PATH_ORIENTATION_TOL = math.radians(0.2)  # [rad]
+
+
+@dataclass(frozen=True, eq=False)
+class Verification:
+    """What the executed motion did; lengths [m], angles [rad], times [s], links 1-based."""
+
+    clearance_mode: str
+    min_link_clearance: float  # links 1..n−1, every physics step
+    min_link_clearance_time: float
+    min_link_clearance_step: int
+    min_link_clearance_link: int
+    min_tool_clearance: float
+    min_tool_clearance_time: float
+    contacts: int  # link–obstacle contacts (links 1..n−1), summed over physics steps
+    contact_steps: int  # physics steps with at least one such contact
+    max_position_error: float  # against the references at t_k, k ≥ 1
+    max_orientation_error: float
+    max_path_position_error: float  # against the reference path, every physics step
+    max_path_orientation_error: float
+    realtime_factor: float  # simulated time / wall time of rollout and verification
+    ok: bool
+    message: str
+    time: np.ndarray  # (K + 1,) [s] the physics samples nearest the reference times
+    qpos: np.ndarray  # (K + 1, n) [rad] executed joint angles at those samples
+    timestep: float  # [s] physics timestep of the full-rate figures above
+    physics_steps: int
+
+    def to_sim_dict(self) -> dict:
+        """The SPEC §5 ``sim`` object; ``time``/``qpos`` at the reference times, the rest full rate."""
+        return {
+            "time": self.time.tolist(),
+            "qpos": self.qpos.tolist(),
+            "max_position_error": self.max_position_error,
+            "max_orientation_error": self.max_orientation_error,
+            "min_link_clearance": self.min_link_clearance,
+            "min_tool_clearance": self.min_tool_clearance,
+            "contacts": self.contacts,
+            "realtime_factor": self.realtime_factor,
+            "min_link_clearance_time": self.min_link_clearance_time,
+            "min_link_clearance_step": self.min_link_clearance_step,
+            "min_link_clearance_link": self.min_link_clearance_link,
+            "min_tool_clearance_time": self.min_tool_clearance_time,
+            "contact_steps": self.contact_steps,
+            "max_path_position_error": self.max_path_position_error,
+            "max_path_orientation_error": self.max_path_orientation_error,
+            "timestep": self.timestep,
+            "physics_steps": self.physics_steps,
+            "ok": self.ok,
+            "message": self.message,
+        }
+
+
+def step_of(rollout: simulate.Rollout, i: int) -> int:
+    """The reference step k whose motion contains physics sample ``i`` (0 at t = 0)."""
+    big_k = len(rollout.q_refs) - 1
+    return int(min(big_k, max(0, math.ceil(rollout.time[i] / rollout.step_time - 1e-9))))
+
+
+def _where(rollout: simulate.Rollout, i: int) -> str:
+    return f"t = {rollout.time[i]:.3f} s (step {step_of(rollout, i)})"
+
+
+def _pose_errors(pose: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    err = task.pose_error(pose, ref)
+    return np.linalg.norm(err[..., :2], axis=-1), np.abs(err[..., 2])
+
+
+def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str,
+                   references: np.ndarray | None = None) -> Verification:
+    """Grade ``rollout`` against the requirement of ``clearance_mode`` ("ccp" or "links").
+
+    ``references``: the task poses x_d ``(K + 1, 3)`` for the tracking errors at the samples; default the
+    poses of ``rollout.q_refs``. Raises ParameterError for an unknown mode or mismatched shapes.
+    """
+    start = time.perf_counter()
+    if clearance_mode not in CLEARANCE_MODES:
+        raise ParameterError(f"clearance_mode must be 'ccp' or 'links', got {clearance_mode!r}")
+    n = arm.n
+    if rollout.qpos.shape[1] != n or rollout.q_refs.shape[1] != n:
+        raise ParameterError(f"rollout is for {rollout.qpos.shape[1]} joints, the model has {n}")
+    big_k = len(rollout.q_refs) - 1
+    if references is None:
+        references = kinematics.tool_pose(arm, rollout.q_refs)
+    references = np.asarray(references, dtype=float)
+    if references.shape != (big_k + 1, 3):
+        raise ParameterError(f"references must have shape ({big_k + 1}, 3), got {references.shape}")
+
+    links = rollout.link_distances[:, : n - 1]
+    i_min, link_min = np.unravel_index(int(np.argmin(links)), links.shape)
+    tool = rollout.link_distances[:, n - 1]
+    i_tool = int(np.argmin(tool))
+    link_contacts = rollout.contacts[:, : n - 1]
+    per_step = link_contacts.sum(axis=1)
+
+    h = rollout.time[1] - rollout.time[0] if len(rollout.time) > 1 else rollout.step_time
+    ref_index = np.minimum(np.round(np.arange(big_k + 1) * rollout.step_time / h).astype(int),
+                           len(rollout.time) - 1)
+    pos_err, ang_err = _pose_errors(rollout.tool_pose[ref_index[1:]], references[1:])
+    path = kinematics.tool_pose(arm, simulate.reference_path(rollout.q_refs, rollout.step_time,
+                                                             rollout.time))
+    path_pos, path_ang = _pose_errors(rollout.tool_pose, path)
+
+    message = _first_failure(rollout, clearance_mode, links, link_contacts, path_pos, path_ang)
+    ok = message is None
+    if ok:
+        message = (f"ok: min link clearance {links[i_min, link_min] * 1e3:.2f} mm (link {link_min + 1}, "
+                   f"{_where(rollout, int(i_min))}), no contact, path tracking "
+                   f"{path_pos.max() * 1e3:.3f} mm / {math.degrees(path_ang.max()):.3f}°")
+    wall = rollout.wall_time + time.perf_counter() - start
+    return Verification(
+        clearance_mode=clearance_mode,
+        min_link_clearance=float(links[i_min, link_min]),
+        min_link_clearance_time=float(rollout.time[i_min]),
+        min_link_clearance_step=step_of(rollout, int(i_min)),
+        min_link_clearance_link=int(link_min) + 1,
+        min_tool_clearance=float(tool[i_tool]),
+        min_tool_clearance_time=float(rollout.time[i_tool]),
+        contacts=int(per_step.sum()),
+        contact_steps=int(np.count_nonzero(per_step)),
+        max_position_error=float(pos_err.max()),
+        max_orientation_error=float(ang_err.max()),
+        max_path_position_error=float(path_pos.max()),
+        max_path_orientation_error=float(path_ang.max()),
+        realtime_factor=float(rollout.time[-1] / wall) if wall > 0 else float("inf"),
+        ok=ok,
+        message=message,
+        time=rollout.time[ref_index].copy(),
+        qpos=rollout.qpos[ref_index].copy(),
+        timestep=float(h),
+        physics_steps=len(rollout.time) - 1,
+    )
+
+
+def _first_failure(rollout, mode, links, link_contacts, path_pos, path_ang) -> str | None:
+    """The earliest broken requirement as one sentence, or None."""
+    limit = 0.0 if mode == "ccp" else LINKS_MIN_CLEARANCE
+    too_close = links <= limit if mode == "ccp" else links < limit
+    candidates = []
+    if np.any(link_contacts):
+        i = int(np.argmax(link_contacts.any(axis=1)))
+        link = int(np.argmax(link_contacts[i] > 0))
+        candidates.append((i, 0, f"link {link + 1} touches the obstacle at {_where(rollout, i)}: "
+                                 f"{int(link_contacts[i].sum())} contact(s), distance "
+                                 f"{links[i, link] * 1e3:.2f} mm"))
+    if np.any(too_close):
+        i = int(np.argmax(too_close.any(axis=1)))
+        link = int(np.argmax(too_close[i]))
+        need = "> 0 mm (ccp mode)" if mode == "ccp" else f"≥ {LINKS_MIN_CLEARANCE * 1e3:g} mm (links mode)"
+        candidates.append((i, 1, f"link {link + 1} clearance {links[i, link] * 1e3:.2f} mm at "
+                                 f"{_where(rollout, i)}; required {need}"))
+    off = (path_pos > PATH_POSITION_TOL) | (path_ang > PATH_ORIENTATION_TOL)
+    if np.any(off):
+        i = int(np.argmax(off))
+        candidates.append((i, 2, f"tool leaves its reference path at {_where(rollout, i)}: "
+                                 f"{path_pos[i] * 1e3:.3f} mm, {math.degrees(path_ang[i]):.3f}° "
+                                 f"(allowed {PATH_POSITION_TOL * 1e3:g} mm, "
+                                 f"{math.degrees(PATH_ORIENTATION_TOL):g}°)"))
+    return min(candidates)[2] if candidates else None
