@@ -1,10 +1,229 @@
-"""Placeholder: being written in this session (see the issue); replaced before commit."""
+"""Extended Jacobian Method (paper §3.2): the pose task augmented with f_c = Nᵀ ∂g/∂θ = 0, eq. 15–19.
 
-from mjredund.solvers.base import Problem, Result
+g = Σ 1/d over the guarded distances of the mode (``problem.distances``: CCPs, or links 1..n−1),
+N the null-space basis of eq. 17 (any r = n − m ≥ 1), and f_c = 0 the condition that g is stationary
+along every self-motion. Since f_c = 0 has the same solutions for any positive scale of g, the
+method needs no reading of units.
+
+Eq. 19 iterates ``dθ = J_extᵀ ε``, the transpose of the extended Jacobian ``J_ext = [J_E; ∂f_c/∂θ]``.
+Its rows mix metres, radians and the units of f_c, so its rate depends on units and it needs
+hundreds of iterations for ε_d. Here eq. 19 is iterated with the inverse of the square ``J_ext``
+instead (Newton's method on the augmented kinematics, eq. 16): the same fixed point, quadratic
+convergence, invariant to the scale of g; this is what the paper names as the EJM's advantage (a square
+Jacobian, inverted). Each Newton step is shortened to at most ``max_iteration_step`` per joint, a trust
+region that keeps the iterate on the branch it starts on.
+
+The lower rows ∂f_c/∂θ = (∂N/∂θ)ᵀ ∂g/∂θ + Nᵀ ∂²g/∂θ² are analytic (linalg: derivative of the
+adjugate form of eq. 17, Hessians of the guarded distances); the tests check them against differences.
+
+Where the Newton step would move *up* g along the self-motion (g curves down: near a fold where the
+tracked minimum of g meets a maximum and vanishes, or far from f_c = 0), a modified Newton step is
+taken instead: pose correction plus a self-motion down g, scaled by |curvature|. Each reference may
+move the joints at most ``max_reference_move`` (6°: with the pose correction that follows, under
+the 10° rule of SPEC §1); when that budget is spent the pose is corrected without self-motion and
+f_c = 0 is pursued again at the next reference.
+This is how the start is handled: θ0 is not on f_c = 0 (the paper does not say how it gets there),
+and reaching it at k = 1 would move joints by ~23°.
+
+Each reference starts from the secant predictor through the two previous configurations (a
+continuation method), which saves about one Newton iteration per reference. The iterations run on
+linalg's float path (``extended_system_small``); the numpy functions here are its tested reference.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from mjredund.errors import ParameterError
+from mjredund.solvers.base import Problem, Result, StepOutcome, check_positive, walk
+from mjredund.solvers.linalg import (
+    Chain,
+    evaluate,
+    extended_system_small,
+    forward_small,
+    guards_small,
+    null_basis,
+    null_basis_derivative,
+    pinv_apply_small,
+    pose_jacobian_derivative,
+    solve_small,
+)
 
 
-def _todo(problem: Problem, params=None, rng=None) -> Result:
-    raise NotImplementedError("ejm is not written yet")
+@dataclass(frozen=True)
+class EjmParams:
+    """EJM iteration settings.
+
+    tol: pose accuracy aimed at [m for x, y; rad for φ].
+    step_tol: a reference is done when the last Newton step moved no joint more than this [rad].
+    max_iterations: Newton iterations per reference, at most.
+    max_iteration_step: largest joint change of one iteration [rad].
+    max_reference_move: largest joint change from one reference to the next [rad], below the 10° rule.
+    """
+
+    tol: float = 1e-6
+    step_tol: float = 1e-4
+    max_iterations: int = 50
+    max_iteration_step: float = 0.1
+    max_reference_move: float = math.radians(6.0)
+
+    def __post_init__(self):
+        check_positive("tol", self.tol, " [m, rad]")
+        check_positive("step_tol", self.step_tol, " [rad]")
+        if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
+            raise ParameterError(f"`max_iterations` must be an integer ≥ 1, it is {self.max_iterations!r}")
+        check_positive("max_iteration_step", self.max_iteration_step, " [rad]")
+        check_positive("max_reference_move", self.max_reference_move, " [rad]")
 
 
-solve = solve_mxdc = solve_rpf = _todo
+def objective_terms(chain: Chain, q: np.ndarray, hessian: bool = False):
+    """Terms at ``q`` with ∂g/∂θ ``(n,)`` [1/(m·rad)] and, if asked, ∂²g/∂θ² ``(n, n)``, g = Σ 1/d."""
+    t = evaluate(chain, q, hessian)
+    inv2 = 1.0 / t.d**2
+    dg = -inv2 @ t.grad
+    if not hessian:
+        return t, dg, None
+    # ∂²(1/d) = 2 ∇d ∇dᵀ / d³ − ∇²d / d².
+    H = (t.grad.T * (2.0 * inv2 / t.d)) @ t.grad - np.tensordot(inv2, t.hess, axes=1)
+    return t, dg, H
+
+
+def objective_gradient(problem: Problem, q: np.ndarray) -> np.ndarray:
+    """∂g/∂θ of g = Σ 1/d, ``(n,)`` [1/(m·rad)]."""
+    return objective_terms(Chain.of(problem), q)[1]
+
+
+def constraint(problem: Problem, q: np.ndarray) -> np.ndarray:
+    """f_c = Nᵀ ∂g/∂θ, ``(r,)``: zero where g is stationary along the self-motion."""
+    t, dg, _ = objective_terms(Chain.of(problem), q)
+    return null_basis(t.J).T @ dg
+
+
+def _extended(chain: Chain, q: np.ndarray):
+    """Terms, N ``(n, r)``, f_c ``(r,)`` and J_ext ``(n, n)`` = [J_E; ∂f_c/∂θ] (eq. 16), analytic."""
+    t, dg, H = objective_terms(chain, q, hessian=True)
+    N = null_basis(t.J)
+    dN = null_basis_derivative(t.J, pose_jacobian_derivative(t.joints))  # (k, n, r)
+    m = len(t.J)
+    Jx = np.empty((chain.n, chain.n))
+    Jx[:m] = t.J
+    # ∂(Nᵀ ∇g)/∂θ_k = (∂N/∂θ_k)ᵀ ∇g + Nᵀ ∇²g e_k.
+    Jx[m:] = (dN.transpose(2, 0, 1) @ dg) + N.T @ H
+    return t, N, N.T @ dg, Jx
+
+
+def extended_jacobian(problem: Problem, q: np.ndarray) -> np.ndarray:
+    """``[J_E; ∂f_c/∂θ]``, ``(n, n)`` (eq. 16)."""
+    return _extended(Chain.of(problem), q)[3]
+
+
+def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result:
+    """EJM (paper §3.2). ``rng`` is unused: the method is deterministic."""
+    params = EjmParams() if params is None else params
+    chain = Chain.of(problem)
+    refs = problem.references
+    # The configuration reached before q_prev, when that step converged on f_c = 0: the secant
+    # through the two predicts the next one (a continuation method; one Newton iteration fewer).
+    before: list | None = None
+
+    def step(k: int, q_prev: np.ndarray) -> StepOutcome:
+        nonlocal before
+        prev = q_prev.tolist()
+        q, it, converged, failure = _correct(chain, refs[k].tolist(), prev, _predict(chain, prev, before, params),
+                                             params)
+        before = prev if converged else None
+        return StepOutcome(np.array(q), it, failure)
+
+    return walk(problem, "ejm", asdict(params), step)
+
+
+def _predict(chain: Chain, prev: list, before: list | None, params: EjmParams) -> list:
+    if before is None:
+        return prev
+    move = [a - b for a, b in zip(prev, before, strict=True)]
+    alpha = _reach([0.0] * len(prev), move, params.max_reference_move)
+    guess = [a + alpha * m for a, m in zip(prev, move, strict=True)]
+    xs, ys, us, _, _ = forward_small(chain, guess)
+    return guess if min(guards_small(chain, xs, ys, us)[0]) > 0 else prev
+
+
+def _pose_error(pose: list, ref: list) -> list:
+    """``x − x_d`` with the angle wrapped (task.pose_error in floats)."""
+    return [pose[0] - ref[0], pose[1] - ref[1], (pose[2] - ref[2] + math.pi) % (2 * math.pi) - math.pi]
+
+
+def _correct(chain: Chain, ref: list, prev: list, q: list, params: EjmParams):
+    """Newton iterations from ``q`` for reference ``ref``: (q, iterations, converged, failure)."""
+    for it in range(1, params.max_iterations + 1):
+        pose, J, d, N, fc, Jx = extended_system_small(chain, q)
+        if min(d) <= 0:
+            return q, it, False, "a guarded distance is ≤ 0: g = Σ 1/d is undefined"
+        err = _pose_error(pose, ref)
+        dq = _newton_or_descent(J, N, Jx, err, fc)
+        size = max(abs(v) for v in dq)
+        if size > params.max_iteration_step:
+            dq = [v * (params.max_iteration_step / size) for v in dq]
+        reach = _reach([a - b for a, b in zip(q, prev, strict=True)], dq, params.max_reference_move)
+        if reach < 1.0:
+            # The motion budget of this reference is spent: go to its edge, land on the pose
+            # without self-motion, and pursue f_c = 0 again at the next reference.
+            q = [a + reach * v for a, v in zip(q, dq, strict=True)]
+            q, extra = _finish_pose(chain, ref, q, params)
+            return q, it + extra, False, None
+        q = [a + v for a, v in zip(q, dq, strict=True)]
+        # Newton converges quadratically: after a step ≤ step_tol the iterate is ~step_tol² from
+        # f_c = 0 (in rad); the pose is checked as it is.
+        if size <= params.step_tol:
+            err = _pose_error(forward_small(chain, q)[3], ref)
+            if max(abs(v) for v in err) <= params.tol:
+                return q, it, True, None
+    return q, params.max_iterations, False, None
+
+
+def _newton_or_descent(J: list, N: list, Jx: list, err: list, fc: list) -> list:
+    """The Newton step on [pose; f_c] (eq. 19 with J_ext⁻¹) when its self-motion goes down g.
+
+    Otherwise (near a fold of f_c = 0, where g curves down along the self-motion, or J_ext is
+    singular) a modified Newton step: pose correction plus self-motion ``N a`` with
+    ``a = −|H_r|⁻¹ f_c``, H_r = (∂f_c/∂θ) N the curvature of g along the self-motion with its
+    eigenvalues made positive, so the step goes down g at a Newton-like scale.
+    """
+    n, r = len(N), len(fc)
+    try:
+        dq = [-v for v in solve_small(Jx, err + fc)]
+        # Self-motion coordinates a of dq (N has full column rank): descent iff f_cᵀ a < 0.
+        NtN = [[sum(N[i][p] * N[i][s] for i in range(n)) for s in range(r)] for p in range(r)]
+        a = solve_small(NtN, [sum(N[i][p] * dq[i] for i in range(n)) for p in range(r)])
+        if sum(f * v for f, v in zip(fc, a, strict=True)) <= 0:
+            return dq
+    except ZeroDivisionError:
+        pass
+    Nn, Jxn = np.array(N), np.array(Jx)
+    Hr = Jxn[3:] @ Nn
+    w, V = np.linalg.eigh(0.5 * (Hr + Hr.T))
+    w = np.maximum(np.abs(w), 1e-12 * max(float(np.abs(w).max()), 1e-300))
+    a = -(V / w) @ (V.T @ np.array(fc))
+    return (Nn @ a - np.array(pinv_apply_small(J, err))).tolist()
+
+
+def _reach(offset: list, dq: list, budget: float) -> float:
+    """Largest α ≤ 1 with ``|offset + α dq| ≤ budget`` for every joint (``|offset| ≤ budget``)."""
+    alpha = 1.0
+    for o, v in zip(offset, dq, strict=True):
+        if v != 0:
+            alpha = min(alpha, (math.copysign(budget, v) - o) / v)
+    return max(0.0, alpha)
+
+
+def _finish_pose(chain: Chain, ref: list, q: list, params: EjmParams) -> tuple[list, int]:
+    """Pose corrections only (minimum norm, no self-motion) until within ``tol``."""
+    for extra in range(params.max_iterations):
+        _, _, _, pose, J = forward_small(chain, q)
+        err = _pose_error(pose, ref)
+        if max(abs(v) for v in err) <= params.tol:
+            return q, extra
+        q = [a - v for a, v in zip(q, pinv_apply_small(J, err), strict=True)]
+    return q, params.max_iterations

@@ -1,0 +1,189 @@
+"""EJM (eq. 15–19): the null-space basis of eq. 17, f_c and the extended Jacobian, the seed task, params."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mjredund import kinematics
+from mjredund.clearance import MujocoProbe
+from mjredund.errors import ParameterError
+from mjredund.solvers import ejm
+from mjredund.solvers.base import Problem
+from mjredund.solvers.linalg import (
+    Chain,
+    evaluate,
+    extended_system_small,
+    null_basis,
+    null_basis_derivative,
+    pose_jacobian_derivative,
+    solve_small,
+)
+from mjredund.task import TOLERANCE, wrap_angle
+
+PAPER_DISPLACEMENT = 19.3
+
+
+@pytest.mark.parametrize("n", [4, 5, 6, 7])
+def test_null_basis_spans_the_null_space(n):
+    rng = np.random.default_rng(n)
+    for _ in range(10):
+        J = rng.normal(size=(3, n))
+        N = null_basis(J)
+        assert N.shape == (n, n - 3)
+        assert np.allclose(J @ N, 0, atol=1e-12)
+        assert np.linalg.matrix_rank(N) == n - 3
+        # Eq. 17 as printed, where J_a is invertible.
+        Ja, Jb = J[:, :3], J[:, 3:]
+        assert np.allclose(N, np.linalg.det(Ja) * np.vstack([np.linalg.solve(Ja, Jb), -np.eye(n - 3)]))
+
+
+def test_null_basis_of_the_arm(arm, arm5):
+    rng = np.random.default_rng(2)
+    for a in (arm, arm5):
+        for q in a.home + rng.uniform(-1, 1, size=(10, a.n)):
+            J = kinematics.pose_jacobian(a, q)
+            N = null_basis(J)
+            assert np.allclose(J @ N, 0, atol=1e-12) and np.linalg.matrix_rank(N) == a.n - 3
+
+
+@pytest.fixture(scope="module")
+def runs(arm):
+    """One EJM run per clearance mode on the seed task, shared by the tests (a run takes ~1 s)."""
+    return {mode: ejm.solve(Problem(arm, mode)) for mode in ("ccp", "links")}
+
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_distance_hessian_and_basis_derivative_match_finite_differences(arm, arm5, mode):
+    h = 1e-6
+    for a in (arm, arm5):
+        chain = Chain.of(Problem(a, mode))
+        for q in a.home + np.random.default_rng(5).uniform(-1.5, 1.5, size=(30, a.n)):
+            t = evaluate(chain, q, hessian=True)
+            num = np.stack([(evaluate(chain, q + h * e).grad - evaluate(chain, q - h * e).grad) / (2 * h)
+                            for e in np.eye(a.n)], axis=-1)
+            assert np.allclose(t.hess, num, atol=1e-7)
+            dN = null_basis_derivative(t.J, pose_jacobian_derivative(t.joints))
+            num = np.stack([(null_basis(evaluate(chain, q + h * e).J) - null_basis(evaluate(chain, q - h * e).J))
+                            / (2 * h) for e in np.eye(a.n)])
+            assert np.allclose(dN, num, atol=1e-8)
+
+
+def near_obstacle_configs(problem, run, count=6):
+    """Configurations near a solved run (off f_c = 0, so that f_c is not ~0), clear of the obstacle."""
+    rng = np.random.default_rng(3)
+    q = run.q
+    q = q[np.linspace(1, len(q) - 1, count).astype(int)] + rng.uniform(-0.1, 0.1, size=(count, problem.arm.n))
+    return q[np.all(problem.distances(q) > 2e-3, axis=1)]
+
+
+def numeric_jacobian(fun, q, h):
+    return np.stack([(fun(q + h * e) - fun(q - h * e)) / (2 * h) for e in np.eye(len(q))], axis=-1)
+
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_constraint_and_extended_jacobian_match_finite_differences(arm, runs, mode):
+    problem = Problem(arm, mode)
+
+    def g(q):
+        return np.sum(1.0 / problem.distances(q))
+
+    qs = near_obstacle_configs(problem, runs[mode])
+    assert len(qs) >= 4
+    for q in qs:
+        # f_c = Nᵀ ∂g/∂θ with ∂g/∂θ by differences of g itself (not of the analytic gradient).
+        dg = numeric_jacobian(g, q, 1e-6)
+        N = null_basis(kinematics.pose_jacobian(arm, q))
+        scale = np.abs(N).max() * np.abs(dg).max()
+        assert np.allclose(ejm.constraint(problem, q), N.T @ dg, rtol=1e-5, atol=1e-7 * scale)
+        Jx = ejm.extended_jacobian(problem, q)
+        assert np.allclose(Jx[:3], numeric_jacobian(lambda x: kinematics.tool_pose(arm, x), q, 1e-6), atol=1e-8)
+        lower = numeric_jacobian(lambda x: ejm.constraint(problem, x), q, 1e-4)
+        assert np.allclose(Jx[3:], lower, rtol=1e-4, atol=1e-6 * np.abs(lower).max())
+        assert abs(np.linalg.det(Jx)) > 0
+
+
+def test_converged_steps_are_stationary(arm, runs):
+    """Where a step ends on its Newton test, g is stationary along the self-motion (f_c ≈ 0)."""
+    problem = Problem(arm, "ccp")
+    result = runs["ccp"]
+    q = result.q[60]
+    fc = ejm.constraint(problem, q)
+    N = null_basis(kinematics.pose_jacobian(arm, q))
+    scale = np.abs(N).max() * np.abs(ejm.objective_gradient(problem, q)).max()
+    assert abs(fc[0]) <= 1e-3 * scale
+
+
+def seed_figures(arm, runs, mode):
+    problem = Problem(arm, mode)
+    result = runs[mode]
+    assert result.success, result.message
+    ev = MujocoProbe(arm).evaluate(result.q)
+    err = ev["pose"][1:] - problem.references[1:]
+    err[:, 2] = wrap_angle(err[:, 2])
+    return result, err, ev
+
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_seed_task_tolerance_and_clearance(arm, runs, mode):
+    result, err, ev = seed_figures(arm, runs, mode)
+    assert np.all(np.abs(err) <= TOLERANCE)
+    links = ev["links"][1:, :-1]
+    assert links.min() > (0 if mode == "ccp" else 0.010)
+    assert ev["links"][1:, -1].min() >= -0.5e-3
+    assert np.abs(np.diff(result.q, axis=0)).max() <= np.radians(10)
+
+
+@pytest.mark.xfail(strict=True, reason="measured 22.5 rad > the paper's 19.3: EJM holds g = Σ 1/d at its "
+                                        "minimum along the self-motion (links ≥ 26 mm off), which costs joint "
+                                        "motion at every step; see the report on issue 3")
+def test_seed_task_displacement_within_paper(arm, runs):
+    result, _, _ = seed_figures(arm, runs, "ccp")
+    assert np.abs(np.diff(result.q, axis=0)).sum() <= PAPER_DISPLACEMENT
+
+
+def test_five_link_model_runs(arm5):
+    problem = Problem(arm5, "ccp")
+    result = ejm.solve(problem)
+    assert result.success, result.message
+    for k in range(1, problem.steps + 1):
+        assert np.all(np.abs(problem.pose_error(result.q[k], k)) <= TOLERANCE)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: ejm.EjmParams(tol=-1.0), "`tol` must be a positive number [m, rad], it is -1.0"),
+    (lambda: ejm.EjmParams(max_iterations=0), "`max_iterations` must be an integer ≥ 1, it is 0"),
+    (lambda: ejm.EjmParams(max_iteration_step=0), "`max_iteration_step` must be a positive number [rad], it is 0"),
+    (lambda: ejm.EjmParams(max_reference_move=float("inf")),
+     "`max_reference_move` must be a positive number [rad], it is inf"),
+    (lambda: ejm.EjmParams(step_tol="1e-4"), "`step_tol` must be a positive number [rad], it is '1e-4'"),
+])
+def test_parameter_messages(make, message):
+    with pytest.raises(ParameterError) as info:
+        make()
+    assert str(info.value) == message
+
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_float_path_equals_numpy_path(arm, arm5, mode):
+    """The solver's float inner loop computes the same N, f_c and J_ext as the numpy reference."""
+    rng = np.random.default_rng(6)
+    for a in (arm, arm5):
+        chain = Chain.of(Problem(a, mode))
+        for q in a.home + rng.uniform(-1.5, 1.5, size=(40, a.n)):
+            t, N, fc, Jx = ejm._extended(chain, q)
+            if t.d.min() < 2e-3:
+                continue
+            pose, J, d, N2, fc2, Jx2 = extended_system_small(chain, q.tolist())
+            assert np.allclose(pose, t.pose, atol=1e-14) and np.allclose(J, t.J, atol=1e-14)
+            assert np.allclose(d, t.d, atol=1e-14)
+            assert np.allclose(N2, N, atol=1e-14)
+            assert np.allclose(fc2, fc, rtol=1e-9, atol=1e-12 * np.abs(fc).max())
+            assert np.allclose(Jx2, Jx, rtol=1e-9, atol=1e-9 * np.abs(Jx).max())
+            b = rng.normal(size=a.n)
+            assert np.allclose(solve_small(Jx2, b.tolist()), np.linalg.solve(Jx, b), rtol=1e-6, atol=1e-9)
+
+
+def test_singular_matrix_is_reported():
+    with pytest.raises(ZeroDivisionError):
+        solve_small([[1.0, 2.0], [2.0, 4.0]], [1.0, 0.0])

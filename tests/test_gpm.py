@@ -1,0 +1,228 @@
+"""GPM (eq. 8) with MXDC and RPF: projector, pseudoinverse limit, gradients, the seed task, params."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mjredund import kinematics
+from mjredund.clearance import MujocoProbe
+from mjredund.errors import ParameterError
+from mjredund.solvers import gpm
+from mjredund.solvers.base import Problem
+from mjredund.solvers.linalg import (
+    Chain,
+    evaluate,
+    forward_small,
+    gpm_step,
+    gpm_step_small,
+    guards_small,
+    null_projector,
+    pinv_apply_small,
+    pseudoinverse,
+)
+from mjredund.task import TOLERANCE, wrap_angle
+
+PAPER_DISPLACEMENT = {"gpm-mxdc": 18.2, "gpm-rpf": 15.06}
+SOLVE = {"gpm-mxdc": gpm.solve_mxdc, "gpm-rpf": gpm.solve_rpf}
+
+
+def random_q(arm, rng, count):
+    return arm.home + rng.uniform(-1.0, 1.0, size=(count, arm.n))
+
+
+@pytest.mark.parametrize("which", ["arm", "arm5"])
+def test_null_space_term_leaves_pose_unchanged(which, request):
+    arm = request.getfixturevalue(which)
+    rng = np.random.default_rng(0)
+    for q in random_q(arm, rng, 20):
+        J = kinematics.pose_jacobian(arm, q)
+        assert np.allclose(J @ null_projector(J), 0, atol=1e-12)
+        z = rng.normal(size=arm.n)
+        # First order: the pose moves by J dθ = dx whatever z is.
+        dx = rng.normal(size=3) * 1e-3
+        assert np.allclose(J @ gpm_step(J, dx, z), dx, atol=1e-12)
+
+
+@pytest.mark.parametrize("which", ["arm", "arm5"])
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_fused_path_matches_kinematics_and_clearance(which, mode, request):
+    """The solvers' one-pass evaluation equals the foundation's batch functions."""
+    arm = request.getfixturevalue(which)
+    problem = Problem(arm, mode)
+    chain = Chain.of(problem)
+    for q in random_q(arm, np.random.default_rng(4), 50):
+        t = evaluate(chain, q)
+        assert np.allclose(t.pose, kinematics.tool_pose(arm, q), atol=1e-14)
+        assert np.allclose(t.J, kinematics.pose_jacobian(arm, q), atol=1e-14)
+        assert np.allclose(t.joints, kinematics.joint_positions(arm, q), atol=1e-14)
+        assert np.allclose(t.d, problem.distances(q), atol=1e-14)
+        assert np.allclose(t.grad, problem.distance_gradient(q), atol=1e-13)
+
+
+@pytest.mark.parametrize("which", ["arm", "arm5"])
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_float_path_equals_numpy_path(which, mode, request):
+    """The GPM loop's float path (forward_small, guards_small, gpm_step_small) equals the numpy one."""
+    arm = request.getfixturevalue(which)
+    chain = Chain.of(Problem(arm, mode))
+    rng = np.random.default_rng(7)
+    for q in random_q(arm, rng, 40):
+        t = evaluate(chain, q)
+        xs, ys, us, pose, J = forward_small(chain, q.tolist())
+        d, grad = guards_small(chain, xs, ys, us)
+        assert np.allclose(pose, t.pose, atol=1e-14) and np.allclose(J, t.J, atol=1e-14)
+        assert np.allclose(d, t.d, atol=1e-14) and np.allclose(grad, t.grad, atol=1e-14)
+        dx, z = rng.normal(size=3), rng.normal(size=arm.n)
+        assert np.allclose(pinv_apply_small(J, dx.tolist()), pseudoinverse(t.J) @ dx, atol=1e-9)
+        assert np.allclose(gpm_step_small(J, dx.tolist(), z.tolist(), 0.05), gpm_step(t.J, dx, z, 0.05),
+                           atol=1e-9)
+
+
+def test_null_step_saturation_keeps_direction(arm):
+    J = kinematics.pose_jacobian(arm, arm.home)
+    z = np.array([3.0, -1.0, 2.0, 0.5])
+    full = gpm_step(J, np.zeros(3), z)
+    capped = gpm_step(J, np.zeros(3), z, max_null_step=0.01)
+    assert np.isclose(np.abs(capped).max(), 0.01)
+    assert np.allclose(capped / 0.01, full / np.abs(full).max())
+
+
+def test_zero_gain_step_is_the_pseudoinverse(arm):
+    rng = np.random.default_rng(1)
+    for q in random_q(arm, rng, 10):
+        J = kinematics.pose_jacobian(arm, q)
+        dx = rng.normal(size=3)
+        assert np.allclose(gpm_step(J, dx, np.zeros(arm.n)), np.linalg.pinv(J) @ dx, atol=1e-12)
+        assert np.allclose(pseudoinverse(J), np.linalg.pinv(J), atol=1e-12)
+
+
+def pinv_walk(problem, tol=1e-6, max_iterations=20):
+    """Closed-loop J⁺ tracking written independently of the solver (numpy's SVD pseudoinverse)."""
+    q = problem.arm.home.copy()
+    out = [q.copy()]
+    for k in range(1, problem.steps + 1):
+        for _ in range(max_iterations):
+            err = problem.pose_error(q, k)
+            if np.all(np.abs(err) <= tol):
+                break
+            q = q - np.linalg.pinv(kinematics.pose_jacobian(problem.arm, q)) @ err
+        out.append(q.copy())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("solve, params", [(gpm.solve_mxdc, gpm.MxdcParams(psi_max=0.0)),
+                                           (gpm.solve_rpf, gpm.RpfParams(eta=0.0))])
+def test_zero_criterion_gain_gives_pseudoinverse_solution(arm, solve, params):
+    problem = Problem(arm, "ccp")
+    result = solve(problem, params)
+    assert result.success, result.message
+    assert np.allclose(result.q, pinv_walk(problem), atol=1e-8)
+
+
+def numeric_gradient(fun, q, h=1e-6):
+    return np.array([(fun(q + h * e) - fun(q - h * e)) / (2 * h) for e in np.eye(len(q))])
+
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_criterion_gradients_match_finite_differences(arm, mode):
+    problem = Problem(arm, mode)
+    # Late pinv configurations come close to the obstacle: inside ρ0 and where 1/d is steep.
+    qs = pinv_walk(problem)[85:106:4]
+    qs = qs[np.all(problem.distances(qs) > 2e-3, axis=1)]
+    assert len(qs) >= 3
+    inside = 0
+    for q in qs:
+        d, grad = problem.distances(q), problem.distance_gradient(q)
+        F, dF = gpm.mxdc_criterion(d, grad, 0.015)
+        num = numeric_gradient(lambda x: gpm.mxdc_criterion(problem.distances(x), problem.distance_gradient(x),
+                                                            0.015)[0], q)
+        assert np.allclose(dF, num, rtol=1e-5, atol=1e-7 * np.abs(num).max())
+        U, dU = gpm.rpf_potential(d, grad, 0.3, 0.02)
+        num = numeric_gradient(lambda x: gpm.rpf_potential(problem.distances(x), problem.distance_gradient(x),
+                                                           0.3, 0.02)[0], q)
+        assert np.allclose(dU, num, rtol=1e-5, atol=1e-7 * max(np.abs(num).max(), 1e-12))
+        inside += U > 0
+    assert inside >= 2  # the RPF check is not vacuous
+
+
+def test_criteria_push_away_from_the_obstacle(arm):
+    """The sign of eq. 11 fixed: the null-space step increases the smallest guarded distance."""
+    problem = Problem(arm, "ccp")
+    q = pinv_walk(problem)[105]
+    J = kinematics.pose_jacobian(arm, q)
+    d, grad = problem.distances(q), problem.distance_gradient(q)
+    for criterion in (gpm.mxdc(gpm.MxdcParams(), problem), gpm.rpf(gpm.RpfParams(), problem)):
+        z = criterion(d, grad, 105)
+        dq = null_projector(J) @ z
+        assert np.abs(dq).max() > 0
+        step = 1e-3 / np.abs(dq).max()
+        assert problem.distances(q + step * dq).min() > problem.distances(q).min()
+
+
+def check_seed_run(arm, result, mode, bound):
+    assert result.success, result.message
+    problem = Problem(arm, mode)
+    q = result.q
+    assert q.shape == (problem.steps + 1, arm.n)
+    ev = MujocoProbe(arm).evaluate(q)
+    err = ev["pose"][1:] - problem.references[1:]
+    err[:, 2] = wrap_angle(err[:, 2])
+    assert np.all(np.abs(err) <= TOLERANCE)
+    links = ev["links"][1:, :-1]
+    if mode == "ccp":
+        assert links.min() > 0
+    else:
+        assert links.min() >= 0.010
+    assert ev["links"][1:, -1].min() >= -0.5e-3  # the tool rides the contour (SPEC §3)
+    assert np.abs(np.diff(q, axis=0)).sum() <= bound
+    assert np.abs(np.diff(q, axis=0)).max() <= np.radians(10)
+
+
+@pytest.mark.parametrize("method", ["gpm-mxdc", "gpm-rpf"])
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_seed_task(arm, method, mode):
+    result = SOLVE[method](Problem(arm, mode))
+    # ccp mode: the paper's figure is the bound; links mode has no paper figure.
+    bound = PAPER_DISPLACEMENT[method] if mode == "ccp" else np.inf
+    check_seed_run(arm, result, mode, bound)
+    assert len(result.step_times) == len(result.iterations) == 120
+    assert result.iterations.min() >= 1
+
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_five_link_model_runs(arm5, mode):
+    for solve in SOLVE.values():
+        problem = Problem(arm5, mode)
+        result = solve(problem)
+        assert result.success, result.message
+        for k in range(1, problem.steps + 1):
+            assert np.all(np.abs(problem.pose_error(result.q[k], k)) <= TOLERANCE)
+
+
+def test_same_input_same_result(arm):
+    a = gpm.solve_rpf(Problem(arm, "links"))
+    b = gpm.solve_rpf(Problem(arm, "links"))
+    assert np.array_equal(a.q, b.q)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: gpm.MxdcParams(psi_max=-1), "`psi_max` must be a number ≥ 0, it is -1"),
+    (lambda: gpm.MxdcParams(d_ref=0.0), "`d_ref` must be a positive number [m], it is 0.0"),
+    (lambda: gpm.MxdcParams(tol=0), "`tol` must be a positive number [m, rad], it is 0"),
+    (lambda: gpm.MxdcParams(max_iterations=0), "`max_iterations` must be an integer ≥ 1, it is 0"),
+    (lambda: gpm.RpfParams(max_null_step=0), "`max_null_step` must be a positive number [rad], it is 0"),
+    (lambda: gpm.RpfParams(eta=float("nan")), "`eta` must be a number ≥ 0, it is nan"),
+    (lambda: gpm.RpfParams(rho0=-0.02), "`rho0` must be a positive number [m], it is -0.02"),
+    (lambda: gpm.RpfParams(max_iterations=2.5), "`max_iterations` must be an integer ≥ 1, it is 2.5"),
+])
+def test_parameter_messages(make, message):
+    with pytest.raises(ParameterError) as info:
+        make()
+    assert str(info.value) == message
+
+
+def test_params_recorded(arm):
+    result = gpm.solve_mxdc(Problem(arm, "links"), gpm.MxdcParams(max_iterations=5))
+    assert result.params["d_ref"] == 0.010 and result.params["max_iterations"] == 5
+    assert result.method == "gpm-mxdc"
