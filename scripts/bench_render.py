@@ -1,0 +1,82 @@
+"""Rendering benchmark: frames per second at 640×480 and the wall time of one method's video.
+
+Solves the contour with one method, simulates it (``simulate.rollout``), then measures
+(1) the bare renderer, (2) complete frames (scene, markers, text overlay), (3) ``render_rollout``
+writing the whole video, encoding included. Leaves the video and a still frame in ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from mjredund import render, simulate
+from mjredund.errors import MjRedundError
+from mjredund.model import load_arm
+from mjredund.solvers import get_solver
+from mjredund.solvers.base import Problem
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--method", default="gpm-rpf", help="solver whose motion is rendered")
+    parser.add_argument("--frames", type=int, default=120, help="frames per timing loop")
+    parser.add_argument("--out", type=Path, default=Path("/tmp/mjredund-bench"))
+    args = parser.parse_args(argv)
+    import mujoco  # after mjredund, which chooses MUJOCO_GL before MuJoCo reads it
+
+    try:
+        render.check_gl()
+    except MjRedundError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+
+    arm = load_arm()
+    result = get_solver(args.method)(Problem(arm))
+    roll = simulate.rollout(arm, result.q)
+    size = render.DEFAULT_SIZE
+    print(f"{args.method}: {len(result.q) - 1} steps, {roll.time[-1]:.2f} s of motion, "
+          f"{len(roll.time)} physics samples")
+
+    times = np.linspace(0.0, float(roll.time[-1]), args.frames)
+    with mujoco.Renderer(arm.model, size[1], size[0]) as renderer:
+        data = arm.make_data(roll.qpos[0])
+        renderer.update_scene(data, render.CAMERA)
+        renderer.render()
+        start = time.perf_counter()
+        for _ in times:
+            renderer.update_scene(data, render.CAMERA)
+            renderer.render()
+        bare = args.frames / (time.perf_counter() - start)
+
+        tile = render._Tile(arm, renderer, render.CAMERA, roll, args.method, "", render.DEFAULT_FPS)
+        tile.frame(0.0)
+        start = time.perf_counter()
+        for t in times:
+            tile.frame(float(t))
+        full = args.frames / (time.perf_counter() - start)
+
+    print(f"bare renderer  {size[0]}x{size[1]}: {bare:6.1f} frames/s")
+    print(f"complete frame {size[0]}x{size[1]}: {full:6.1f} frames/s (markers + overlay; goal ≥ 60)")
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    video = args.out / f"{args.method}.mp4"
+    start = time.perf_counter()
+    render.render_rollout(arm, roll, video, label=args.method)
+    wall = time.perf_counter() - start
+    n_frames = int(np.floor(float(roll.time[-1]) * render.DEFAULT_FPS + 1e-9)) + 1
+    print(f"video {video}: {n_frames} frames for {roll.time[-1]:.1f} s, written in {wall:.2f} s "
+          f"(goal < 5 s), {video.stat().st_size / 1e6:.2f} MB")
+    still = args.out / f"{args.method}_frame.png"
+    Image.fromarray(render.frame_at(arm, roll, 0.6 * float(roll.time[-1]), label=args.method)).save(still)
+    print(f"still frame {still}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,453 @@
+"""Off-screen videos of rollouts: a top view of the arm tracing the contour, markers and an overlay.
+
+A frame at time t [s] shows the rollout's state at t (real time). Drawn on the model's camera ``top``
+(or, for a model without one, an orthographic view fitted to the motion): the arm, the obstacle, the
+reference contour, the tool's executed trail, the CCPs, the closest link–obstacle segment, and text
+with the method, step k, time, joint displacement and the current link clearance.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import math
+import os
+import secrets
+import warnings
+from collections.abc import Callable, Generator, Mapping
+from functools import cache
+from pathlib import Path
+
+import imageio_ffmpeg
+import mediapy
+import mujoco
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from mjredund import kinematics, simulate, task
+from mjredund.clearance import MujocoProbe
+from mjredund.errors import MjRedundError
+from mjredund.model import Arm
+from mjredund.simulate import Rollout
+
+DEFAULT_FPS = 30.0
+DEFAULT_SIZE = (640, 480)  # (width, height) [px] of a single video
+DEFAULT_TILE = (480, 360)  # (width, height) [px] of one method in the comparison grid
+CAMERA = "top"
+GL_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri"
+VIDEO_QP = 16  # h264 quantiser: no smearing of the thin links in motion; ~0.5 MB for 6 s at 640×480
+
+_CONTOUR_RGBA = np.array([0.05, 0.55, 0.25, 1.0], dtype=np.float32)
+_TRAIL_RGBA = np.array([0.8, 0.1, 0.6, 1.0], dtype=np.float32)
+_TARGET_RGBA = np.array([0.05, 0.55, 0.25, 1.0], dtype=np.float32)
+_CCP_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)
+_SEGMENT_RGBA = np.array([0.1, 0.1, 0.1, 1.0], dtype=np.float32)
+_BASE_RGBA = np.array([0.25, 0.25, 0.28, 1.0], dtype=np.float32)
+_LEGEND = (("contour", _CONTOUR_RGBA), ("tool trail", _TRAIL_RGBA), ("CCP", _CCP_RGBA),
+           ("closest link", _SEGMENT_RGBA))
+_EYE = np.eye(3).ravel()
+_LINE_STEP_PX = 5.0  # [px] between the kept points of a polyline
+_FIT_MARGIN = 0.03  # [m] around the motion, for a model without a ``top`` camera
+
+
+def check_gl() -> None:
+    """Raise MjRedundError (one line) unless MuJoCo can render off-screen here."""
+    _check_gl_cached()
+
+
+@cache
+def _check_gl_cached() -> None:
+    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    try:
+        # glfw warns on stderr before it fails on a headless machine; the error below says it all.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with mujoco.Renderer(model, 16, 16) as renderer:
+                renderer.update_scene(data)
+                renderer.render()
+    except Exception as exc:  # any backend failure (FatalError, RuntimeError, AttributeError) means no GL
+        reason = str(exc)
+        wanted, loaded = os.environ.get("MUJOCO_GL", "").lower(), _loaded_backend()
+        if wanted and loaded and wanted != loaded:
+            # MuJoCo reads MUJOCO_GL once, when it is first imported.
+            reason = f"mujoco was imported before MUJOCO_GL was set and loaded {loaded}; import mjredund first"
+        raise MjRedundError(gl_error_message(reason)) from None
+
+
+def _loaded_backend() -> str | None:
+    """The GL backend that MuJoCo's Python renderer loaded at import ("egl", "glfw", ...), if any."""
+    try:
+        from mujoco.rendering.classic import gl_context
+    except ImportError:
+        return None
+    context = getattr(gl_context, "GLContext", None)
+    return context.__module__.rsplit(".", 1)[-1] if context is not None else None
+
+
+def gl_error_message(reason: str) -> str:
+    """The one line that says rendering failed, which MUJOCO_GL was tried and what to install."""
+    backend = os.environ.get("MUJOCO_GL", "unset")
+    first = reason.strip().splitlines()[0] if reason.strip() else "unknown error"
+    first = first if len(first) <= 100 else first[:97] + "..."
+    return (f"off-screen rendering failed with MUJOCO_GL={backend} ({first}); set MUJOCO_GL=egl "
+            f"before starting Python and install EGL (Debian: apt-get install {GL_PACKAGES})")
+
+
+def render_rollout(arm: Arm, rollout: Rollout, path: str | Path, *, label: str, caption: str = "",
+                   fps: float = DEFAULT_FPS, size: tuple[int, int] = DEFAULT_SIZE) -> Path:
+    """Write one rollout as an H.264 video at ``path`` (``.mp4``) and return the path.
+
+    ``label`` names the method in the overlay; ``caption`` (optional) is a line at the bottom.
+    ``size`` is (width, height) [px], both even; frame i shows the state at t = i / fps [s].
+    """
+    return render_comparison(arm, {label: rollout}, path, captions={label: caption} if caption else {},
+                             fps=fps, tile=size, columns=1)
+
+
+def render_comparison(arm: Arm, rollouts: Mapping[str, Rollout], path: str | Path, *,
+                      captions: Mapping[str, str] | None = None, fps: float = DEFAULT_FPS,
+                      tile: tuple[int, int] = DEFAULT_TILE, columns: int | None = None) -> Path:
+    """Write every rollout side by side in one synchronised grid video and return the path.
+
+    Each tile (``tile`` = (width, height) [px]) is labelled with its method (the key) and its
+    caption (e.g. the final figures); a rollout that ends early holds its last state.
+    """
+    if not rollouts:
+        raise MjRedundError("render_comparison needs at least one rollout")
+    path = Path(path)
+    width, height = _check_size(arm, tile)
+    if not (math.isfinite(fps) and fps > 0):
+        raise MjRedundError(f"fps must be a positive number, not {fps}")
+    if path.suffix.lower() != ".mp4":
+        raise MjRedundError(f"video path must end in .mp4, not '{path.name}'")
+    check_gl()
+    captions = captions or {}
+    duration = max(float(r.time[-1]) for r in rollouts.values())
+    n_frames = int(math.floor(duration * fps + 1e-9)) + 1
+    cols = columns or math.ceil(math.sqrt(len(rollouts)))
+    rows = math.ceil(len(rollouts) / cols)
+
+    def frames() -> Generator[np.ndarray, None, None]:
+        model, camera = _view(arm, rollouts.values())
+        with mujoco.Renderer(model, height, width) as renderer:
+            # One legend is enough: it goes in the first tile.
+            tiles = [_Tile(arm, renderer, camera, r, name, captions.get(name, ""), fps, legend=j == 0)
+                     for j, (name, r) in enumerate(rollouts.items())]
+            canvas = np.full((rows * height, cols * width, 3), 235, dtype=np.uint8)  # empty cells grey
+            # Thin grey rules between the tiles.
+            rules_y = [row * height + d for row in range(1, rows) for d in (-1, 0)]
+            rules_x = [col * width + d for col in range(1, cols) for d in (-1, 0)]
+            for f in range(n_frames):
+                for i, tile_ in enumerate(tiles):
+                    row, col = divmod(i, cols)
+                    canvas[row * height:(row + 1) * height, col * width:(col + 1) * width] = \
+                        tile_.frame(f / fps)
+                canvas[rules_y, :] = 110
+                canvas[:, rules_x] = 110
+                yield canvas
+
+    write_atomically(path, lambda tmp: _write_video(tmp, frames(), fps))
+    return path
+
+
+def frame_at(arm: Arm, rollout: Rollout, t: float, *, label: str = "", caption: str = "",
+             size: tuple[int, int] = DEFAULT_SIZE, fps: float = DEFAULT_FPS) -> np.ndarray:
+    """The video frame of ``rollout`` at time ``t`` [s], ``(height, width, 3)`` uint8 (for stills)."""
+    width, height = _check_size(arm, size)
+    check_gl()
+    model, camera = _view(arm, [rollout])
+    with mujoco.Renderer(model, height, width) as renderer:
+        return _Tile(arm, renderer, camera, rollout, label, caption, fps).frame(t).copy()
+
+
+def pixel_of(scene: mujoco.MjvScene, point: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Pixel (column, row) of world ``point`` [m] in the last ``update_scene`` of ``scene``.
+
+    Mono rendering uses the mean of the scene's two (stereo) cameras.
+    """
+    width, height = size
+    cams = [scene.camera[0], scene.camera[1]]
+    pos = np.mean([c.pos for c in cams], axis=0)
+    forward = np.mean([c.forward for c in cams], axis=0)
+    up = np.mean([c.up for c in cams], axis=0)
+    right = np.cross(forward, up)
+    cam = cams[0]
+    rel = np.asarray(point, dtype=float) - pos
+    x, y, depth = rel @ right, rel @ up, rel @ forward
+    if not cam.orthographic:  # perspective: project onto the near plane
+        x, y = x * cam.frustum_near / depth, y * cam.frustum_near / depth
+    half_h = 0.5 * (cam.frustum_top - cam.frustum_bottom)
+    centre_y = 0.5 * (cam.frustum_top + cam.frustum_bottom)
+    half_w = half_h * width / height
+    col = 0.5 * width * (1 + (x - cam.frustum_center) / half_w)
+    row = 0.5 * height * (1 - (y - centre_y) / half_h)
+    return np.array([col, row])
+
+
+def kinematic_rollout(arm: Arm, q_refs: np.ndarray, step_time: float, dt: float = 0.01) -> Rollout:
+    """A Rollout without physics: the reference path that the servos track (``simulate.reference_path``,
+    through ``q_refs[k]`` at k · step_time), sampled every ``dt`` [s]. For ``--no-sim --render``;
+    contacts count the link–obstacle pairs that overlap.
+    """
+    q_refs = np.asarray(q_refs, dtype=float)
+    if q_refs.ndim != 2 or q_refs.shape[1] != arm.n or len(q_refs) < 1:
+        raise MjRedundError(f"q_refs must have shape (K + 1, {arm.n}), not {q_refs.shape}")
+    if not (step_time > 0 and dt > 0):
+        raise MjRedundError(f"step_time and dt must be positive, not {step_time} and {dt}")
+    k_end = len(q_refs) - 1
+    time = np.arange(int(round(k_end * step_time / dt)) + 1) * dt
+    qpos = simulate.reference_path(q_refs, step_time, time) if k_end else np.repeat(q_refs, len(time), 0)
+    probe = MujocoProbe(arm)
+    pose = np.empty((len(time), 3))
+    dist = np.empty((len(time), arm.n))
+    for i, q in enumerate(qpos):
+        probe.set(q)
+        pose[i] = probe.tool_pose()
+        dist[i] = probe.link_distances()
+    return Rollout(q_refs=q_refs, step_time=float(step_time), time=time, qpos=qpos, ctrl=qpos.copy(),
+                   tool_pose=pose, link_distances=dist, contacts=(dist < 0).astype(int), wall_time=0.0)
+
+
+class _Tile:
+    """One rollout drawn on a shared renderer: its state at time t, its markers and its text."""
+
+    def __init__(self, arm: Arm, renderer: mujoco.Renderer, camera, rollout: Rollout, label: str,
+                 caption: str, fps: float, legend: bool = True):
+        self.arm, self.renderer, self.camera, self.rollout = arm, renderer, camera, rollout
+        self.label, self.caption, self.legend = label, caption, legend
+        self.data = mujoco.MjData(renderer.model)
+        self.probe = MujocoProbe(arm)
+        self.option = mujoco.MjvOption()
+        self.option.sitegroup[:] = 0  # the CCPs are drawn as markers above the links instead
+        self.references = task.references(arm)[:, :2]
+        self.k_end = len(rollout.q_refs) - 1
+        steps = np.sum(np.abs(np.diff(rollout.q_refs, axis=0)), axis=1)
+        self.displacement = np.concatenate([[0.0], np.cumsum(steps)])  # [rad] up to reference k
+        # Links 1..n-1: the tool touches the contour by design (SPEC §3).
+        guarded = rollout.link_distances[:, :-1]
+        self.clear_link = np.argmin(guarded, axis=1)
+        self.clearance = guarded[np.arange(len(guarded)), self.clear_link]
+        # The trail is the tool's executed position at every frame time up to now.
+        n_frames = int(math.floor(float(rollout.time[-1]) * fps + 1e-9)) + 1
+        self.trail = rollout.tool_pose[self._sample(np.arange(n_frames) / fps), :2]
+        self.fps = fps
+        top = arm.model.geom_pos[arm.obstacle_geom_id, 2] + arm.model.geom_size[arm.obstacle_geom_id, 1]
+        self.z = float(top) + 0.005  # markers float above the obstacle so that nothing hides them
+        # Marker sizes are set in pixels, so that they read the same in every tile size.
+        self._pose(0)
+        renderer.update_scene(self.data, camera, self.option)
+        self.px = _metres_per_pixel(renderer.scene, renderer.height, self.z)  # [m] per pixel
+        # Polylines keep a point every few pixels: a line costs the CPU renderer ~10 µs, and the
+        # contour's 3° chords or the trail's per-frame points are far shorter than that on screen.
+        self.contour = self.references[_decimate(self.references, _LINE_STEP_PX * self.px)]
+        self.trail_keep = _decimate(self.trail, _LINE_STEP_PX * self.px)
+        self.font = _font(max(10, renderer.height // 26))
+        self.bold = _font(max(10, renderer.height // 26), bold=True)
+        self.small = _font(max(9, renderer.height // 32))
+
+    def _sample(self, t: np.ndarray | float) -> np.ndarray:
+        idx = np.searchsorted(self.rollout.time, t, side="right") - 1
+        return np.clip(idx, 0, len(self.rollout.time) - 1)
+
+    def _pose(self, i: int) -> None:
+        self.data.qpos[self.arm.qpos_adr] = self.rollout.qpos[i]
+        # Geoms need mj_kinematics, the camera mj_camlight: a fresh MjData renders black without it.
+        mujoco.mj_kinematics(self.renderer.model, self.data)
+        mujoco.mj_camlight(self.renderer.model, self.data)
+
+    def frame(self, t: float) -> np.ndarray:
+        i = int(self._sample(t))
+        self._pose(i)
+        self.renderer.update_scene(self.data, self.camera, self.option)
+        k = min(self.k_end, int(math.floor(min(t, float(self.rollout.time[-1])) /
+                                           self.rollout.step_time + 1e-9)))
+        self._markers(self.renderer.scene, i, k, t)
+        image = Image.fromarray(self.renderer.render())
+        self._text(image, i, k)
+        return np.asarray(image)
+
+    def _markers(self, scene: mujoco.MjvScene, i: int, k: int, t: float) -> None:
+        z = self.z
+        px = self.px
+        _polyline(scene, self.contour, z, 2.0, _CONTOUR_RGBA)
+        n_trail = int(math.floor(min(t, float(self.rollout.time[-1])) * self.fps + 1e-9)) + 1
+        keep = self.trail_keep[:np.searchsorted(self.trail_keep, n_trail)]
+        trail = np.vstack([self.trail[keep], self.rollout.tool_pose[i, :2]])
+        _polyline(scene, trail, z + 0.001, 4.0, _TRAIL_RGBA)
+        target = self.references[min(k + 1, len(self.references) - 1)]
+        _sphere(scene, [*target, z + 0.002], 3.5 * px, _TARGET_RGBA)
+        for sid in self.arm.ccp_site_ids:
+            _sphere(scene, [*self.data.site_xpos[sid, :2], z + 0.002], 4.5 * px, _CCP_RGBA)
+        seg = self.probe.closest_segment(int(self.clear_link[i]), self.data)
+        seg[:, 2] = z + 0.003
+        _connector(scene, seg[0], seg[1], 2.0, _SEGMENT_RGBA)
+        for end in seg:
+            _sphere(scene, end, 2.5 * px, _SEGMENT_RGBA)
+        base = self.data.xpos[self.arm.body_ids[0]].copy()
+        base[2] = z
+        _add_geom(scene, mujoco.mjtGeom.mjGEOM_CYLINDER, [9 * px, 0.001, 0], base, _BASE_RGBA)
+
+    def _text(self, image: Image.Image, i: int, k: int) -> None:
+        draw = ImageDraw.Draw(image, "RGBA")
+        w, h = image.size
+        pad = max(3, h // 80)
+        lh = self.font.size + pad
+        draw.rectangle([0, 0, w, 2 * lh + pad], fill=(255, 255, 255, 200))
+        t = float(self.rollout.time[i])
+        draw.text((pad, pad), self.label, font=self.bold, fill=(0, 0, 0))
+        right = f"k {k:3d}/{self.k_end}   t {t:5.2f} s"
+        draw.text((w - pad, pad), right, font=self.font, fill=(0, 0, 0), anchor="ra")
+        second = (f"Σ|Δθ| = {self.displacement[k]:.2f} rad   clearance = "
+                  f"{self.clearance[i] * 1e3:.1f} mm (link {int(self.clear_link[i]) + 1})")
+        draw.text((pad, pad + lh), second, font=self.font, fill=(0, 0, 0))
+        sh = self.small.size + 2 * pad
+        if self.caption:
+            draw.rectangle([0, h - sh, w, h], fill=(255, 255, 255, 200))
+            draw.text((pad, h - sh + pad), self.caption, font=self.small, fill=(0, 0, 0))
+        if not self.legend:
+            return
+        # The legend: a box in the bottom right corner, which the arm on its contour rarely reaches.
+        row = self.small.size + pad
+        box_w = 2 * pad + row + max(draw.textlength(name, font=self.small) for name, _ in _LEGEND)
+        x0, y1 = w - pad - box_w, h - (sh if self.caption else 0) - pad
+        y0 = y1 - len(_LEGEND) * row - pad
+        draw.rectangle([x0, y0, w - pad, y1], fill=(255, 255, 255, 170))
+        for j, (name, rgba) in enumerate(_LEGEND):
+            y = y0 + pad + j * row
+            colour = tuple(int(255 * c) for c in rgba[:3])
+            r = self.small.size * 0.3
+            cy = y + self.small.size * 0.55
+            draw.ellipse([x0 + pad + row / 2 - r, cy - r, x0 + pad + row / 2 + r, cy + r], fill=colour)
+            draw.text((x0 + pad + row, y), name, font=self.small, fill=(0, 0, 0))
+
+
+def _check_size(arm: Arm, size: tuple[int, int]) -> tuple[int, int]:
+    width, height = (int(v) for v in size)
+    if width <= 0 or height <= 0 or width % 2 or height % 2:
+        raise MjRedundError(f"frame size must be two positive even numbers (H.264), not {size}")
+    gw, gh = arm.model.vis.global_.offwidth, arm.model.vis.global_.offheight
+    if width > gw or height > gh:
+        raise MjRedundError(f"frame size {width}x{height} exceeds the model's off-screen buffer {gw}x{gh}; "
+                            f"raise <visual><global offwidth=... offheight=.../> in {arm.path}")
+    return width, height
+
+
+def _metres_per_pixel(scene: mujoco.MjvScene, height: int, z: float) -> float:
+    """Size of one pixel [m] on the plane at height ``z`` (the camera looks down)."""
+    cam = scene.camera[0]
+    extent = cam.frustum_top - cam.frustum_bottom
+    if not cam.orthographic:
+        extent *= (float(np.mean([c.pos[2] for c in scene.camera])) - z) / cam.frustum_near
+    return float(extent) / height
+
+
+def _view(arm: Arm, rollouts) -> tuple[mujoco.MjModel, str | mujoco.MjvCamera]:
+    """The model to render and its camera: ``top`` if the model has one, else a fitted top view."""
+    if mujoco.mj_name2id(arm.model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA) >= 0:
+        return arm.model, CAMERA
+    pts = np.vstack([kinematics.joint_positions(arm, r.qpos).reshape(-1, 2) for r in rollouts])
+    pts = np.vstack([pts, arm.obstacle_centre - arm.obstacle_radius,
+                     arm.obstacle_centre + arm.obstacle_radius])
+    lo, hi = pts.min(axis=0) - _FIT_MARGIN, pts.max(axis=0) + _FIT_MARGIN
+    aspect = arm.model.vis.global_.offwidth / arm.model.vis.global_.offheight
+    # A free orthographic camera's vertical extent is the model's global fovy [m]: set it on a copy.
+    model = copy.copy(arm.model)
+    model.vis.global_.fovy = max(hi[1] - lo[1], (hi[0] - lo[0]) / aspect)
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.orthographic = 1
+    cam.lookat[:] = [*(0.5 * (lo + hi)), 0.0]
+    cam.distance, cam.elevation, cam.azimuth = 1.0, -90.0, 90.0  # looking down, x right, y up
+    return model, cam
+
+
+def _add_geom(scene: mujoco.MjvScene, gtype, size, pos, rgba) -> mujoco.MjvGeom | None:
+    if scene.ngeom >= scene.maxgeom:
+        return None  # a full scene drops markers rather than failing the video
+    geom = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(geom, gtype, np.asarray(size, dtype=float), np.asarray(pos, dtype=float),
+                        _EYE, rgba)
+    scene.ngeom += 1
+    return geom
+
+
+def _sphere(scene: mujoco.MjvScene, pos, radius: float, rgba) -> None:
+    _add_geom(scene, mujoco.mjtGeom.mjGEOM_SPHERE, [radius, 0, 0], pos, rgba)
+
+
+def _connector(scene: mujoco.MjvScene, a, b, width: float, rgba,
+               gtype: mujoco.mjtGeom = mujoco.mjtGeom.mjGEOM_LINE) -> None:
+    """A segment from ``a`` to ``b``: a line ``width`` px wide, or a capsule of radius ``width`` [m]."""
+    geom = _add_geom(scene, gtype, [width, 0, 0], a, rgba)
+    if geom is not None:
+        mujoco.mjv_connector(geom, gtype, width, np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+
+
+def _decimate(xy: np.ndarray, step: float) -> np.ndarray:
+    """Indices of the points of a polyline kept ``step`` [m] apart (the first and the last kept)."""
+    keep, last = [0], xy[0]
+    for j in range(1, len(xy)):
+        if np.hypot(*(xy[j] - last)) >= step:
+            keep.append(j)
+            last = xy[j]
+    if keep[-1] != len(xy) - 1:
+        keep.append(len(xy) - 1)
+    return np.array(keep)
+
+
+def _polyline(scene: mujoco.MjvScene, xy: np.ndarray, z: float, width: float, rgba) -> None:
+    """Lines (``width`` px) through the points ``xy`` at height ``z``: a capsule per segment would
+    cost 0.15 ms each on a CPU renderer, a line almost nothing."""
+    pts = np.column_stack([xy, np.full(len(xy), z)])
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        if np.any(a != b):
+            _connector(scene, a, b, width, rgba)
+
+
+@cache
+def _font(size: int, bold: bool = False) -> ImageFont.FreeTypeFont | ImageFont.ImageFont:
+    """DejaVu Sans Mono from matplotlib (fixed-width digits do not jitter), else Pillow's default."""
+    name = "DejaVuSansMono-Bold.ttf" if bold else "DejaVuSansMono.ttf"
+    try:
+        import matplotlib
+
+        return ImageFont.truetype(str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / name), size)
+    except (ImportError, OSError):
+        return ImageFont.load_default(size)
+
+
+@cache
+def _ffmpeg() -> None:
+    mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
+
+
+def _write_video(tmp: Path, frames: Generator[np.ndarray, None, None], fps: float) -> None:
+    _ffmpeg()
+    # closing() ends the frame generator, and with it the renderer's GL context, also on failure.
+    with contextlib.closing(frames) as it:
+        mediapy.write_video(tmp, it, fps=fps, qp=VIDEO_QP)
+
+
+def write_atomically(path: Path, write: Callable[[Path], None]) -> None:
+    """Write through a temporary file in the target folder, then rename: a failure leaves nothing.
+
+    The temporary name keeps the suffix, which ffmpeg and matplotlib read as the format.
+    """
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{path.suffix}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write(tmp)
+        os.replace(tmp, path)
+    except OSError as exc:
+        _discard(tmp)
+        raise MjRedundError(f"cannot write {path}: {exc.strerror or exc}") from None
+    except BaseException:
+        _discard(tmp)
+        raise
+
+
+def _discard(tmp: Path) -> None:
+    with contextlib.suppress(OSError):  # e.g. the folder itself could not be made
+        tmp.unlink(missing_ok=True)

@@ -1,0 +1,130 @@
+"""PNG figures: valid files of the asked size, written atomically, bad input refused exactly."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from mjredund import clearance, figures, kinematics, task
+from mjredund.errors import MjRedundError, ParameterError
+from mjredund.model import load_arm
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return load_arm()
+
+
+@pytest.fixture(scope="module")
+def paths(arm) -> dict[str, np.ndarray]:
+    """Two smooth joint paths along the contour, differently far from the obstacle."""
+    return {"near": contour_path(arm, 40, 1e-5), "far": contour_path(arm, 30, 3e-4)}
+
+
+def contour_path(arm, steps: int, gain: float) -> np.ndarray:
+    """Gauss–Newton on the pose, links pushed from the obstacle in the null space (solver stand-in)."""
+    refs = task.references(arm)
+    q = arm.home.copy()
+    out = [q.copy()]
+    for k in range(1, steps + 1):
+        for _ in range(6):
+            jac = kinematics.pose_jacobian(arm, q)
+            pinv = np.linalg.pinv(jac)
+            d = clearance.link_distances(arm, q)[:-1]
+            grad = clearance.link_distance_gradient(arm, q)[:-1]
+            z = gain * (grad.T @ (1 / np.maximum(d, 1e-3) ** 2))
+            q = q - pinv @ task.pose_error(kinematics.tool_pose(arm, q), refs[k])
+            q = q + (np.eye(arm.n) - pinv @ jac) @ z
+        out.append(q.copy())
+    return np.array(out)
+
+
+def png_size(path) -> tuple[int, int]:
+    """(width, height) from the IHDR chunk, after checking the signature."""
+    head = path.read_bytes()[:24]
+    assert head[:8] == PNG_SIGNATURE and head[12:16] == b"IHDR"
+    return struct.unpack(">II", head[16:24])
+
+
+def decoded(path) -> np.ndarray:
+    with Image.open(path) as im:
+        im.load()  # decodes every chunk: a truncated file fails here
+        return np.asarray(im.convert("RGB"))
+
+
+def test_arm_sequence_is_a_png_of_the_asked_size(arm, paths, tmp_path):
+    path = figures.plot_arm_sequence(arm, paths["near"], tmp_path / "seq.png", title="near", every=5)
+    assert path == tmp_path / "seq.png"
+    assert png_size(path) == figures.SEQUENCE_SIZE
+    pixels = decoded(path)
+    assert pixels.shape == (figures.SEQUENCE_SIZE[1], figures.SEQUENCE_SIZE[0], 3)
+    assert pixels.std() > 10  # something is drawn
+    small = figures.plot_arm_sequence(arm, paths["far"], tmp_path / "small.png", title="far",
+                                      size=(400, 300))
+    assert png_size(small) == (400, 300)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seq.png", "small.png"]
+
+
+def test_more_configurations_draw_more_ink(arm, paths, tmp_path):
+    sparse = decoded(figures.plot_arm_sequence(arm, paths["near"], tmp_path / "a.png", title="",
+                                               every=40))
+    dense = decoded(figures.plot_arm_sequence(arm, paths["near"], tmp_path / "b.png", title="",
+                                              every=2))
+    ink = [np.sum(im.mean(axis=2) < 200) for im in (sparse, dense)]
+    assert ink[1] > ink[0] * 1.5
+
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_comparison_is_a_png_of_the_asked_size(arm, paths, tmp_path, mode):
+    path = figures.plot_comparison(arm, paths, tmp_path / "compare.png", clearance_mode=mode)
+    assert png_size(path) == figures.COMPARISON_SIZE
+    assert decoded(path).std() > 10
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["compare.png"]
+
+
+def test_bad_path_leaves_nothing_behind(arm, paths, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(MjRedundError, match=r"^cannot write .*file/seq\.png: "):
+        figures.plot_arm_sequence(arm, paths["near"], blocker / "seq.png", title="x")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
+
+
+def test_failure_while_saving_keeps_the_old_figure(arm, paths, tmp_path, monkeypatch):
+    target = tmp_path / "seq.png"
+    target.write_bytes(b"previous figure")
+
+    def broken(self, fname, **kwargs):
+        with open(fname, "wb") as fh:
+            fh.write(PNG_SIGNATURE)  # half a file, then the failure
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(figures.Figure, "savefig", broken)
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        figures.plot_arm_sequence(arm, paths["near"], target, title="x")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["seq.png"]
+    assert target.read_bytes() == b"previous figure"
+
+
+def test_bad_input_is_refused_with_exact_messages(arm, paths, tmp_path):
+    q = paths["near"]
+    with pytest.raises(MjRedundError, match=r"^figure path must end in \.png, not 'seq\.jpg'$"):
+        figures.plot_arm_sequence(arm, q, tmp_path / "seq.jpg", title="x")
+    with pytest.raises(MjRedundError, match=r"^every must be a whole number ≥ 1, not 0$"):
+        figures.plot_arm_sequence(arm, q, tmp_path / "seq.png", title="x", every=0)
+    with pytest.raises(MjRedundError, match=r"^q_refs must have shape \(K \+ 1, 4\), not \(5, 3\)$"):
+        figures.plot_arm_sequence(arm, q[:5, :3], tmp_path / "seq.png", title="x")
+    with pytest.raises(ParameterError, match=r"^clearance mode must be one of ccp, links, not 'all'$"):
+        figures.plot_comparison(arm, paths, tmp_path / "c.png", clearance_mode="all")
+    bad = q.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(MjRedundError, match=r"^q_refs of near holds non-finite joint angles$"):
+        figures.plot_comparison(arm, {"near": bad}, tmp_path / "c.png", clearance_mode="ccp")
+    with pytest.raises(MjRedundError, match=r"^plot_comparison needs at least one method$"):
+        figures.plot_comparison(arm, {}, tmp_path / "c.png", clearance_mode="ccp")
+    assert list(tmp_path.iterdir()) == []
