@@ -3,25 +3,16 @@
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
+from bench import best_of  # noqa: E402  (scripts/ is on the path of a script run from it)
 
 from mjredund import kinematics  # noqa: E402
 from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
-
-
-def best_of(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main(argv=None) -> int:

@@ -43,23 +43,16 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.method}: {len(result.q) - 1} steps, {roll.time[-1]:.2f} s of motion, "
           f"{len(roll.time)} physics samples")
 
-    times = np.linspace(0.0, float(roll.time[-1]), args.frames)
     with mujoco.Renderer(arm.model, size[1], size[0]) as renderer:
         data = arm.make_data(roll.qpos[0])
         renderer.update_scene(data, render.CAMERA)
         renderer.render()
         start = time.perf_counter()
-        for _ in times:
+        for _ in range(args.frames):
             renderer.update_scene(data, render.CAMERA)
             renderer.render()
         bare = args.frames / (time.perf_counter() - start)
-
-        tile = render._Tile(arm, renderer, render.CAMERA, roll, args.method, "", render.DEFAULT_FPS)
-        tile.frame(0.0)
-        start = time.perf_counter()
-        for t in times:
-            tile.frame(float(t))
-        full = args.frames / (time.perf_counter() - start)
+    full = render.frame_rate(arm, roll, frames=args.frames, size=size)
 
     print(f"bare renderer  {size[0]}x{size[1]}: {bare:6.1f} frames/s")
     print(f"complete frame {size[0]}x{size[1]}: {full:6.1f} frames/s (markers + overlay; goal ≥ 60)")

@@ -13,6 +13,7 @@ import copy
 import math
 import os
 import secrets
+import time
 import warnings
 from collections.abc import Callable, Generator, Mapping
 from functools import cache
@@ -160,6 +161,21 @@ def frame_at(arm: Arm, rollout: Rollout, t: float, *, label: str = "", caption: 
     model, camera = _view(arm, [rollout])
     with mujoco.Renderer(model, height, width) as renderer:
         return _Tile(arm, renderer, camera, rollout, label, caption, fps).frame(t).copy()
+
+
+def frame_rate(arm: Arm, rollout: Rollout, *, frames: int = 120, size: tuple[int, int] = DEFAULT_SIZE) -> float:
+    """Complete frames (scene, markers, overlay) rendered per second at ``size``, encoding excluded."""
+    width, height = _check_size(arm, size)
+    check_gl()
+    model, camera = _view(arm, [rollout])
+    times = np.linspace(0.0, float(rollout.time[-1]), frames)
+    with mujoco.Renderer(model, height, width) as renderer:
+        tile = _Tile(arm, renderer, camera, rollout, "benchmark", "", DEFAULT_FPS)
+        tile.frame(0.0)  # first frame pays for GL start-up
+        start = time.perf_counter()
+        for t in times:
+            tile.frame(float(t))
+        return frames / (time.perf_counter() - start)
 
 
 def pixel_of(scene: mujoco.MjvScene, point: np.ndarray, size: tuple[int, int]) -> np.ndarray:

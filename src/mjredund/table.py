@@ -34,5 +34,5 @@ def _cell(v: object) -> str:
     if isinstance(v, bool):
         return "yes" if v else "NO"
     if isinstance(v, float):
-        return f"{v:.4g}" if abs(v) < 1e4 else f"{v:.3e}"
+        return f"{v:.4g}" if abs(v) < 1e4 else f"{v:.0f}"
     return "–" if v is None else str(v)

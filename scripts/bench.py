@@ -1,0 +1,127 @@
+#!/usr/bin/env python
+"""Benchmark table on one core: per-step solve time of every method, full-circle time of ga and optimal,
+batch-FK throughput, rollout realtime factor and render frame rate, measured side by side in one run.
+
+Prints the figures against the goals of issue 6 and asserts nothing; `--json PATH` writes them.
+"""
+
+import os
+
+# One core, one thread: the goals are per core, and BLAS threads only add noise to 4×4 algebra.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+import numpy as np  # noqa: E402
+
+from mjredund import kinematics, simulate  # noqa: E402
+from mjredund.errors import MjRedundError  # noqa: E402
+from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
+from mjredund.results import write_json  # noqa: E402
+from mjredund.solvers import METHODS, Problem, get_solver  # noqa: E402
+from mjredund.table import text_table  # noqa: E402
+from mjredund.verify import verify_rollout  # noqa: E402
+
+# Issue 6's goals on these machines [s].
+STEP_GOAL = {"gpm-mxdc": 50e-6, "gpm-rpf": 50e-6, "ejm": 200e-6, "ga": 4e-3}
+CIRCLE_GOAL = {"ga": 0.5, "optimal": 5.0}
+
+
+def best_of(fn, repeats: int) -> float:
+    """Shortest wall time of ``repeats`` calls [s]: the least disturbed by the rest of the machine."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_methods(problem: Problem, repeats: int, seed: int) -> tuple[dict, dict]:
+    """Per method: median and p95 step time over all repeats, and the fastest full circle."""
+    out, paths = {}, {}
+    for m in METHODS:
+        solver = get_solver(m)
+        steps, circles = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            result = solver(problem, None, np.random.default_rng(seed))
+            circles.append(time.perf_counter() - t0)
+            steps.extend(result.step_times)
+        out[m] = {"step_median_s": float(np.median(steps)), "step_p95_s": float(np.percentile(steps, 95)),
+                  "circle_s": float(min(circles)), "success": bool(result.success)}
+        paths[m] = result.q
+        print(f"  {m}: {out[m]['step_median_s'] * 1e6:.0f} µs per step, circle {out[m]['circle_s']:.3f} s",
+              file=sys.stderr, flush=True)
+    return out, paths
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", default=str(DEFAULT_MODEL))
+    p.add_argument("--clearance", choices=("ccp", "links"), default="ccp")
+    p.add_argument("--repeats", type=int, default=3, help="full circles per method (default: 3)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-render", action="store_true", help="skip the render frame rate")
+    p.add_argument("--json", metavar="PATH")
+    args = p.parse_args(argv)
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    try:
+        arm = load_arm(args.model)
+        problem = Problem(arm, args.clearance)
+    except MjRedundError as exc:
+        print(f"bench.py: error: {exc}", file=sys.stderr)
+        return 2
+
+    print(f"solving every method {args.repeats}× ({args.clearance} mode)…", file=sys.stderr, flush=True)
+    methods, paths = bench_methods(problem, args.repeats, args.seed)
+    q = np.random.default_rng(0).uniform(-np.pi, np.pi, (10_000, arm.n))
+    fk = best_of(lambda: kinematics.tool_pose(arm, q), 50)
+
+    path = paths["ga"]
+    rollouts = []
+    for _ in range(args.repeats):
+        ro = simulate.rollout(arm, path)
+        rollouts.append((verify_rollout(arm, ro, args.clearance, problem.references).realtime_factor, ro))
+    rtf, ro = max(rollouts, key=lambda r: r[0])
+    fps = None
+    if not args.no_render:
+        from mjredund import render
+
+        try:
+            fps = render.frame_rate(arm, ro)
+        except MjRedundError as exc:
+            print(f"render frame rate skipped: {exc}", file=sys.stderr)
+
+    rows = []
+    for m, f in methods.items():
+        goal_step = STEP_GOAL.get(m)
+        goal_circle = CIRCLE_GOAL.get(m)
+        rows.append([m, round(f["step_median_s"] * 1e6, 1), round(f["step_p95_s"] * 1e6, 1),
+                     round(goal_step * 1e6) if goal_step else None, round(f["circle_s"], 3), goal_circle,
+                     (goal_step is None or f["step_median_s"] <= goal_step)
+                     and (goal_circle is None or f["circle_s"] <= goal_circle)])
+    print(text_table(["method", "step median µs", "step p95 µs", "goal µs", "circle s", "goal s", "meets"], rows))
+    print()
+    print(text_table(["figure", "value", "goal", "meets"], [
+        ["batch FK, 10 000 configurations [ms]", round(fk * 1e3, 3), 2, fk <= 2e-3],
+        ["rollout + verification [× realtime]", round(rtf, 1), 50, rtf >= 50],
+        ["render, 640×480 complete frames [fps]", None if fps is None else round(fps, 1), 60,
+         None if fps is None else fps >= 60],
+    ]))
+    if args.json:
+        write_json(args.json, {"methods": methods, "fk_batch_10000_s": fk, "rollout_realtime_factor": rtf,
+                               "render_fps": fps, "clearance_mode": args.clearance, "repeats": args.repeats})
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
