@@ -6,18 +6,15 @@ import struct
 
 import numpy as np
 import pytest
+from conftest import contour_path
 from PIL import Image
 
-from mjredund import clearance, figures, kinematics, task
+from mjredund import figures
 from mjredund.errors import MjRedundError, ParameterError
-from mjredund.model import load_arm
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.fixture(scope="module")
-def arm():
-    return load_arm()
 
 
 @pytest.fixture(scope="module")
@@ -26,22 +23,6 @@ def paths(arm) -> dict[str, np.ndarray]:
     return {"near": contour_path(arm, 40, 1e-5), "far": contour_path(arm, 30, 3e-4)}
 
 
-def contour_path(arm, steps: int, gain: float) -> np.ndarray:
-    """Gauss–Newton on the pose, links pushed from the obstacle in the null space (solver stand-in)."""
-    refs = task.references(arm)
-    q = arm.home.copy()
-    out = [q.copy()]
-    for k in range(1, steps + 1):
-        for _ in range(6):
-            jac = kinematics.pose_jacobian(arm, q)
-            pinv = np.linalg.pinv(jac)
-            d = clearance.link_distances(arm, q)[:-1]
-            grad = clearance.link_distance_gradient(arm, q)[:-1]
-            z = gain * (grad.T @ (1 / np.maximum(d, 1e-3) ** 2))
-            q = q - pinv @ task.pose_error(kinematics.tool_pose(arm, q), refs[k])
-            q = q + (np.eye(arm.n) - pinv @ jac) @ z
-        out.append(q.copy())
-    return np.array(out)
 
 
 def png_size(path) -> tuple[int, int]:

@@ -11,10 +11,11 @@ import imageio_ffmpeg
 import mujoco
 import numpy as np
 import pytest
+from conftest import contour_path
 
 from mjredund import clearance, kinematics, render, task
 from mjredund.errors import MjRedundError
-from mjredund.model import DEFAULT_MODEL, load_arm, load_arm_from_string
+from mjredund.model import DEFAULT_MODEL, load_arm_from_string
 from mjredund.simulate import Rollout
 
 STEPS = 20  # a 1 s rollout at 0.05 s a step keeps every video test short
@@ -32,28 +33,8 @@ def gl() -> None:
         pytest.skip(str(exc))
 
 
-@pytest.fixture(scope="module")
-def arm():
-    return load_arm()
 
 
-def contour_path(arm, steps: int, gain: float = 1e-4) -> np.ndarray:
-    """Joint references along the first ``steps`` contour references: pose by Gauss–Newton, links
-    pushed away from the obstacle in the null space (a stand-in for a solver, smooth and clear)."""
-    refs = task.references(arm)
-    q = arm.home.copy()
-    out = [q.copy()]
-    for k in range(1, steps + 1):
-        for _ in range(6):
-            jac = kinematics.pose_jacobian(arm, q)
-            pinv = np.linalg.pinv(jac)
-            d = clearance.link_distances(arm, q)[:-1]
-            grad = clearance.link_distance_gradient(arm, q)[:-1]
-            z = gain * (grad.T @ (1 / np.maximum(d, 1e-3) ** 2))
-            q = q - pinv @ task.pose_error(kinematics.tool_pose(arm, q), refs[k])
-            q = q + (np.eye(arm.n) - pinv @ jac) @ z
-        out.append(q.copy())
-    return np.array(out)
 
 
 @pytest.fixture(scope="module")

@@ -7,41 +7,12 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from conftest import contour_arc_path
 
 from mjredund import clearance, kinematics, task
 from mjredund.clearance import MujocoProbe
 from mjredund.errors import MjRedundError, ParameterError
-from mjredund.model import load_arm
 from mjredund.simulate import DEFAULT_STEP_TIME, actuator_targets, reference_path, rollout
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return load_arm()
-
-
-def contour_arc_path(arm, steps=80):
-    """A smooth joint path whose tool rides the contour for ``steps`` references, in closed form.
-
-    Joint 1 follows a chosen smooth schedule, the wrist point (tip minus tool) fixes links 2–3 by the
-    two-link inverse kinematics on the home elbow branch, joint 4 closes the orientation. Links 1–3 stay
-    > 13 mm clear of the obstacle for the first 80 of the 120 contour steps (asserted where used).
-    """
-    ref = task.references(arm)[: steps + 1]
-    l1, l2, l3, l4 = arm.lengths
-    alpha = np.arange(steps + 1) * arm.contour_step
-    q1 = arm.home[0] + 0.5 * np.sin(alpha / 2) ** 2
-    wrist = ref[:, :2] - l4 * np.stack([np.cos(ref[:, 2]), np.sin(ref[:, 2])], axis=1)
-    gap = wrist - l1 * np.stack([np.cos(q1), np.sin(q1)], axis=1)
-    c3 = (np.sum(gap**2, axis=1) - l2**2 - l3**2) / (2 * l2 * l3)
-    assert np.all(np.abs(c3) < 1), "wrist out of reach"
-    q3 = -np.arccos(c3)  # the home configuration's elbow branch
-    q2 = np.arctan2(gap[:, 1], gap[:, 0]) - np.arctan2(l3 * np.sin(q3), l2 + l3 * np.cos(q3)) - q1
-    q4 = ref[:, 2] - q1 - q2 - q3
-    q = np.unwrap(np.stack([q1, q2, q3, q4], axis=1), axis=0)
-    q += 2 * np.pi * np.round((arm.home - q[0]) / (2 * np.pi))
-    q[0] = arm.home  # the task starts at θ0 (1 mm off its reference)
-    return q
 
 
 def waving_path(arm, steps=60):

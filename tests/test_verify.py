@@ -6,19 +6,13 @@ import math
 
 import numpy as np
 import pytest
-from test_simulate import contour_arc_path
+from conftest import contour_arc_path
 
 from mjredund import clearance, task
 from mjredund.errors import ParameterError
-from mjredund.model import load_arm
 from mjredund.simulate import rollout
 from mjredund.solvers import SOLVERS, Problem
 from mjredund.verify import LINKS_MIN_CLEARANCE, verify_rollout
-
-
-@pytest.fixture(scope="module")
-def arm():
-    return load_arm()
 
 
 def straight_arm(arm, offsets):
@@ -142,12 +136,8 @@ def test_references_shape_checked(arm, good):
 @pytest.mark.parametrize("method", sorted(SOLVERS))
 def test_every_method_executes_clear_and_on_track(arm, method, mode):
     """The seed task end to end: each strategy's references, rolled out and verified (issue 4's CI check)."""
-    try:
-        result = SOLVERS[method](Problem(arm, clearance=mode), None, np.random.default_rng(0))
-    except NotImplementedError as exc:
-        pytest.skip(f"{method} not written yet: {exc}")
-    if not result.success:
-        pytest.skip(f"{method} fails on its own ({result.message}); its own tests say why")
+    result = SOLVERS[method](Problem(arm, clearance=mode), None, np.random.default_rng(0))
+    assert result.success, result.message
     v = verify_rollout(arm, rollout(arm, result.q), mode, references=task.references(arm))
     assert v.ok, v.message
     assert v.contacts == 0
