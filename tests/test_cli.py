@@ -4,6 +4,7 @@ equal an independent recomputation from its own joint trajectory."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -104,3 +105,17 @@ def test_a_broken_requirement_exits_1_naming_the_step(capsys, tmp_path):
     rec = json.loads(path.read_text())
     assert rec["success"] is False and re.match(r"step \d+: ", rec["message"])
     assert len(rec["joint_references"]) == int(rec["message"].split()[1].rstrip(":"))
+
+
+@pytest.mark.parametrize("backend", ["glfw", "osmesa"])
+def test_no_usable_gl_backend_is_one_line_naming_mujoco_gl(tmp_path, backend):
+    # glfw needs a display and osmesa a library that these machines lack: neither may give a traceback.
+    env = {**os.environ, "MUJOCO_GL": backend}
+    env.pop("DISPLAY", None)
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "run.py"), "--method", "gpm-rpf", "--render",
+                           "--quiet", "--out", str(tmp_path / "v")], capture_output=True, text=True, env=env,
+                          timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and f"MUJOCO_GL={backend}" in lines[0] and "libegl1" in lines[0], proc.stderr
+    assert not (tmp_path / "v").exists()
