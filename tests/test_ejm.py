@@ -18,6 +18,7 @@ from mjredund.solvers.linalg import (
     null_basis_derivative,
     pose_jacobian_derivative,
     solve_small,
+    transpose_step_small,
 )
 from mjredund.task import TOLERANCE, wrap_angle
 
@@ -47,10 +48,20 @@ def test_null_basis_of_the_arm(arm, arm5):
             assert np.allclose(J @ N, 0, atol=1e-12) and np.linalg.matrix_rank(N) == a.n - 3
 
 
+ITERATIONS = ("transpose", "newton")
+
+
 @pytest.fixture(scope="module")
-def runs(arm):
-    """One EJM run per clearance mode on the seed task, shared by the tests (a run takes ~1 s)."""
-    return {mode: ejm.solve(Problem(arm, mode)) for mode in ("ccp", "links")}
+def all_runs(arm):
+    """One EJM run per clearance mode and iteration on the seed task, shared by the tests (≲ 1 s each)."""
+    return {(mode, it): ejm.solve(Problem(arm, mode), ejm.EjmParams(iteration=it))
+            for mode in ("ccp", "links") for it in ITERATIONS}
+
+
+@pytest.fixture(scope="module")
+def runs(all_runs):
+    """The Newton runs: they end on f_c ≈ 0, the configurations the Jacobian checks start from."""
+    return {mode: all_runs[mode, "newton"] for mode in ("ccp", "links")}
 
 
 @pytest.mark.parametrize("mode", ["ccp", "links"])
@@ -114,9 +125,9 @@ def test_converged_steps_are_stationary(arm, runs):
     assert abs(fc[0]) <= 1e-3 * scale
 
 
-def seed_figures(arm, runs, mode):
+def seed_figures(arm, all_runs, mode, iteration):
     problem = Problem(arm, mode)
-    result = runs[mode]
+    result = all_runs[mode, iteration]
     assert result.success, result.message
     ev = MujocoProbe(arm).evaluate(result.q)
     err = ev["pose"][1:] - problem.references[1:]
@@ -124,9 +135,10 @@ def seed_figures(arm, runs, mode):
     return result, err, ev
 
 
+@pytest.mark.parametrize("iteration", ITERATIONS)
 @pytest.mark.parametrize("mode", ["ccp", "links"])
-def test_seed_task_tolerance_and_clearance(arm, runs, mode):
-    result, err, ev = seed_figures(arm, runs, mode)
+def test_seed_task_tolerance_and_clearance(arm, all_runs, mode, iteration):
+    result, err, ev = seed_figures(arm, all_runs, mode, iteration)
     assert np.all(np.abs(err) <= TOLERANCE)
     links = ev["links"][1:, :-1]
     assert links.min() > (0 if mode == "ccp" else 0.010)
@@ -134,17 +146,25 @@ def test_seed_task_tolerance_and_clearance(arm, runs, mode):
     assert np.abs(np.diff(result.q, axis=0)).max() <= np.radians(10)
 
 
-@pytest.mark.xfail(strict=True, reason="measured 22.5 rad > the paper's 19.3: EJM holds g = Σ 1/d at its "
-                                        "minimum along the self-motion (links ≥ 26 mm off), which costs joint "
-                                        "motion at every step; see the report on issue 3")
-def test_seed_task_displacement_within_paper(arm, runs):
-    result, _, _ = seed_figures(arm, runs, "ccp")
+def test_seed_task_displacement_within_paper(arm, all_runs):
+    """The default (transpose, eq. 19 as printed) reading: at most the paper's 19.3 rad."""
+    assert ejm.EjmParams().iteration == "transpose"
+    result, _, _ = seed_figures(arm, all_runs, "ccp", "transpose")
     assert np.abs(np.diff(result.q, axis=0)).sum() <= PAPER_DISPLACEMENT
 
 
-def test_five_link_model_runs(arm5):
+@pytest.mark.xfail(strict=True, reason="measured 22.45 rad > the paper's 19.3: the Newton reading holds g = Σ 1/d "
+                                        "at its minimum along the self-motion (links ≥ 26 mm off) at every step, "
+                                        "which costs joint motion; see the report on issue 3")
+def test_newton_displacement_within_paper(arm, all_runs):
+    result, _, _ = seed_figures(arm, all_runs, "ccp", "newton")
+    assert np.abs(np.diff(result.q, axis=0)).sum() <= PAPER_DISPLACEMENT
+
+
+@pytest.mark.parametrize("iteration", ITERATIONS)
+def test_five_link_model_runs(arm5, iteration):
     problem = Problem(arm5, "ccp")
-    result = ejm.solve(problem)
+    result = ejm.solve(problem, ejm.EjmParams(iteration=iteration))
     assert result.success, result.message
     for k in range(1, problem.steps + 1):
         assert np.all(np.abs(problem.pose_error(result.q[k], k)) <= TOLERANCE)
@@ -157,6 +177,8 @@ def test_five_link_model_runs(arm5):
     (lambda: ejm.EjmParams(max_reference_move=float("inf")),
      "`max_reference_move` must be a positive number [rad], it is inf"),
     (lambda: ejm.EjmParams(step_tol="1e-4"), "`step_tol` must be a positive number [rad], it is '1e-4'"),
+    (lambda: ejm.EjmParams(iteration="pinv"), "`iteration` must be one of transpose, newton, it is 'pinv'"),
+    (lambda: ejm.EjmParams(transpose_iterations=2.5), "`transpose_iterations` must be an integer ≥ 1, it is 2.5"),
 ])
 def test_parameter_messages(make, message):
     with pytest.raises(ParameterError) as info:
@@ -187,3 +209,98 @@ def test_float_path_equals_numpy_path(arm, arm5, mode):
 def test_singular_matrix_is_reported():
     with pytest.raises(ZeroDivisionError):
         solve_small([[1.0, 2.0], [2.0, 4.0]], [1.0, 0.0])
+
+
+def equilibrated(A, e):
+    """Rows of ``A`` and ``e`` divided by the row norms of ``A`` (the transpose step's scaling)."""
+    D = 1.0 / np.linalg.norm(A, axis=1)
+    return A * D[:, None], e * D
+
+
+def test_transpose_step_is_buss_step_on_equilibrated_rows():
+    """Numpy reference; the step is invariant to a positive scale of any row; it minimises the
+    linearised scaled residual along Âᵀê (so it never increases it)."""
+    rng = np.random.default_rng(7)
+    for n in (4, 5, 6):
+        for _ in range(20):
+            A, e = rng.normal(size=(n, n)) * rng.uniform(1e-3, 1e3, size=(n, 1)), rng.normal(size=n)
+            dq = np.array(transpose_step_small(A.tolist(), e.tolist()))
+            Ah, eh = equilibrated(A, e)
+            g = Ah.T @ eh
+            alpha = eh @ (Ah @ g) / np.sum((Ah @ g) ** 2)
+            assert np.allclose(dq, alpha * g, rtol=1e-10, atol=1e-14)
+            s = rng.uniform(1e-4, 1e4, size=n)
+            assert np.allclose(transpose_step_small((A * s[:, None]).tolist(), (e * s).tolist()), dq, rtol=1e-9)
+            res = np.linalg.norm(eh - Ah @ dq)
+            assert res < np.linalg.norm(eh)
+            for beta in (0.9, 1.1):
+                assert res <= np.linalg.norm(eh - beta * Ah @ dq) + 1e-12
+            # rows=3 uses the pose rows only.
+            dq3 = transpose_step_small(A.tolist(), e.tolist(), rows=3)
+            assert np.allclose(dq3, transpose_step_small(A[:3].tolist(), e[:3].tolist()), rtol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_literal_transpose_step_reduces_the_residual(arm, all_runs, mode):
+    """One step of eq. 19 (δθ = α Ĵ_extᵀ ε̂) on the nonlinear system lowers ‖ε̂‖ near the path."""
+    problem = Problem(arm, mode)
+    chain = Chain.of(problem)
+    rng = np.random.default_rng(8)
+    result = all_runs[mode, "transpose"]
+    for k in range(5, problem.steps + 1, 10):
+        ref = problem.references[k]
+        q = result.q[k] + rng.uniform(-5e-3, 5e-3, size=arm.n)
+
+        def residual(x, ref=ref):
+            pose, _, _, _, fc, _ = extended_system_small(chain, x.tolist())
+            err = ref - np.array(pose)
+            err[2] = wrap_angle(err[2])
+            return np.concatenate([err, -np.array(fc)])
+
+        Jx = ejm.extended_jacobian(problem, q)
+        eps = residual(q)
+        dq = np.array(transpose_step_small(Jx.tolist(), eps.tolist()))
+        D = 1.0 / np.linalg.norm(Jx, axis=1)
+        assert np.linalg.norm(D * residual(q + dq)) < np.linalg.norm(D * eps)
+
+
+@pytest.mark.parametrize("mode", ["ccp", "links"])
+def test_transpose_steps_stop_on_the_pose(arm, all_runs, mode):
+    """Every step ends within ε_d (checked by MuJoCo), its tool polished onto the contour, within the
+    iteration caps."""
+    problem = Problem(arm, mode)
+    result = all_runs[mode, "transpose"]
+    assert result.success, result.message
+    params = ejm.EjmParams()
+    assert np.all(result.iterations >= 1)
+    assert np.all(result.iterations <= 2 * params.transpose_iterations + params.max_iterations)
+    ev = MujocoProbe(arm).evaluate(result.q)
+    err = ev["pose"][1:] - problem.references[1:]
+    err[:, 2] = wrap_angle(err[:, 2])
+    assert np.all(np.abs(err[:, :2]) <= 1e-5) and np.all(np.abs(err[:, 2]) <= 1e-5)
+
+
+def test_transpose_f_c_row_drives_toward_stationarity(arm, all_runs):
+    """With the f_c row the path is much nearer f_c = 0 (g stationary along the self-motion) than the
+    same iteration on the pose alone (a motion budget too small for any f_c step), which also lets the
+    links into the obstacle."""
+    problem = Problem(arm, "ccp")
+
+    def stationarity(q):
+        N = null_basis(kinematics.pose_jacobian(arm, q))[:, 0]
+        g = ejm.objective_gradient(problem, q)
+        return abs(N @ g) / np.linalg.norm(N) / np.linalg.norm(g)
+
+    pose_only = ejm.solve(problem, ejm.EjmParams(max_reference_move=1e-9))
+    assert pose_only.success, pose_only.message
+    with_fc = np.median([stationarity(q) for q in all_runs["ccp", "transpose"].q[1:]])
+    without = np.median([stationarity(q) for q in pose_only.q[1:]])
+    assert with_fc < 0.5 * without
+    assert MujocoProbe(arm).evaluate(pose_only.q)["links"][1:, :-1].min() < 0
+
+
+def test_transpose_cap_is_a_named_failure(arm):
+    """A cap too small for ε_d stops the walk at that step and says why (never a silent continue)."""
+    result = ejm.solve(Problem(arm, "ccp"), ejm.EjmParams(transpose_iterations=1))
+    assert not result.success and result.failed_step == 1
+    assert result.message.startswith("step 1: the transpose iteration missed ε_d after ")

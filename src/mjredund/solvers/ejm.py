@@ -2,32 +2,51 @@
 
 g = Σ 1/d over the guarded distances of the mode (``problem.distances``: CCPs, or links 1..n−1),
 N the null-space basis of eq. 17 (any r = n − m ≥ 1), and f_c = 0 the condition that g is stationary
-along every self-motion. Since f_c = 0 has the same solutions for any positive scale of g, the
-method needs no reading of units.
+along every self-motion. The lower rows of the extended Jacobian J_ext = [J_E; ∂f_c/∂θ] (eq. 16),
+(∂N/∂θ)ᵀ ∂g/∂θ + Nᵀ ∂²g/∂θ², are analytic (linalg: derivative of the adjugate form of eq. 17,
+Hessians of the guarded distances); the tests check them against differences. Two readings of eq. 19:
 
-Eq. 19 iterates ``dθ = J_extᵀ ε``, the transpose of the extended Jacobian ``J_ext = [J_E; ∂f_c/∂θ]``.
-Its rows mix metres, radians and the units of f_c, so its rate depends on units and it needs
-hundreds of iterations for ε_d. Here eq. 19 is iterated with the inverse of the square ``J_ext``
-instead (Newton's method on the augmented kinematics, eq. 16): the same fixed point, quadratic
-convergence, invariant to the scale of g; this is what the paper names as the EJM's advantage (a square
-Jacobian, inverted). Each Newton step is shortened to at most ``max_iteration_step`` per joint, a trust
-region that keeps the iterate on the branch it starts on.
+``iteration="transpose"`` (default): eq. 19 as printed. ``δθ = α Ĵ_extᵀ ε̂`` with
+ε = (x_Ed − f_E(θ); 0 − f_c(θ)), warm-started at the previous reference and iterated "until ε ≤ ε_d";
+the paper gives ε_d for the pose only, so the loop stops when the pose is within ε_d and f_c is driven
+toward 0 only as far as it gets meanwhile. Eq. 18's K is "eliminated"; in SI units K = I would weigh
+metres against radians against the units of g (the f_c row then swamps the pose rows and the loop
+misses ε_d in 2000 iterations at k = 1). So every row is divided by the norm of its J_ext row
+(row equilibration: a scaled residual is the first-order joint distance [rad] to that row's level
+set), which needs no constant and makes the step independent of the units of every row, including
+the scale of g. α = ⟨ε̂, ĴĴᵀε̂⟩/‖ĴĴᵀε̂‖² is the step that minimises ‖ε̂ − α ĴĴᵀε̂‖ (Buss's survey).
+The f_c row is dropped (pose alone, same iteration) for the rest of a reference when a step would move
+a joint more than ``max_reference_move`` (6°) from the previous reference — θ0 is not on f_c = 0 and
+reaching it at k = 1 would jump 22.8° — or after ``transpose_iterations`` (200) iterations, where the
+extended system has no solution close by. Then the pose is polished to ``tol`` by Gauss–Newton steps
+without self-motion (≲ 1 mm of tool motion): ε_d lets the tip sit 1 mm inside the contour, the tool
+capsule may only go 0.5 mm in (SPEC §3).
+Measured on the seed task (MuJoCo figures): ccp 17.46 rad, links 1–3 ≥ 5.1 mm (CCPs ≥ 15.2 mm);
+links 17.94 rad, links 1–3 ≥ 14.1 mm; tool ≥ −0.001 mm; median 34 iterations (max 229) and 1.5–2.5 ms per step (the
+transpose iteration converges linearly: far over the 200 µs goal). The totals move by < 0.02 rad
+for ``transpose_iterations`` 150–1000 (at 100, links mode misses ε_d at k = 66: there the pose alone
+needs more than 100 transpose iterations) and span 16.9–18.0 rad (ccp) for ``max_reference_move`` 4–8°
+(links mode at 4°: 9.8 mm, under the 10 mm requirement). In ccp mode, beyond k ≈ 80 the tracked minimum of g
+reaches a fold, f_c stays off zero (cos∠(N, ∂g/∂θ) up to 0.11) and the CCPs come down to ≈ d0: that
+is where this reading saves joint motion against the Newton reading. Without the f_c row (pose alone)
+the links of the ccp task go 25 mm into the obstacle.
 
-The lower rows ∂f_c/∂θ = (∂N/∂θ)ᵀ ∂g/∂θ + Nᵀ ∂²g/∂θ² are analytic (linalg: derivative of the
-adjugate form of eq. 17, Hessians of the guarded distances); the tests check them against differences.
+``iteration="newton"``: eq. 19 iterated with J_ext⁻¹ instead of J_extᵀ (Newton's method on the
+augmented kinematics, eq. 16, until the pose is within ``tol`` and f_c ≈ 0): the same fixed point,
+quadratic convergence, invariant to the scale of g, but g is held exactly at its minimum along the
+self-motion at every step. Each Newton step is shortened to at most ``max_iteration_step`` per joint,
+a trust region that keeps the iterate on the branch it starts on. Where the Newton step would move
+*up* g along the self-motion (g curves down: near a fold where the tracked minimum of g meets a
+maximum and vanishes, or far from f_c = 0), a modified Newton step is taken instead: pose correction
+plus a self-motion down g, scaled by |curvature|. Each reference may move the joints at most
+``max_reference_move``; when that budget is spent the pose is corrected without self-motion and
+f_c = 0 is pursued again at the next reference. Each reference starts from the secant predictor
+through the two previous configurations (a continuation method, one Newton iteration fewer).
+Measured: ccp 22.45 rad (over the paper's 19.3), links 1–3 ≥ 26.5 mm; links 21.21 rad, ≥ 26.6 mm;
+3 iterations and ~150 µs per step.
 
-Where the Newton step would move *up* g along the self-motion (g curves down: near a fold where the
-tracked minimum of g meets a maximum and vanishes, or far from f_c = 0), a modified Newton step is
-taken instead: pose correction plus a self-motion down g, scaled by |curvature|. Each reference may
-move the joints at most ``max_reference_move`` (6°: with the pose correction that follows, under
-the 10° rule of SPEC §1); when that budget is spent the pose is corrected without self-motion and
-f_c = 0 is pursued again at the next reference.
-This is how the start is handled: θ0 is not on f_c = 0 (the paper does not say how it gets there),
-and reaching it at k = 1 would move joints by ~23°.
-
-Each reference starts from the secant predictor through the two previous configurations (a
-continuation method), which saves about one Newton iteration per reference. The iterations run on
-linalg's float path (``extended_system_small``); the numpy functions here are its tested reference.
+The iterations run on linalg's float path (``extended_system_small``, ``transpose_step_small``); the
+numpy functions here are its tested reference.
 """
 
 from __future__ import annotations
@@ -50,20 +69,29 @@ from mjredund.solvers.linalg import (
     pinv_apply_small,
     pose_jacobian_derivative,
     solve_small,
+    transpose_step_small,
 )
+
+ITERATIONS = ("transpose", "newton")
 
 
 @dataclass(frozen=True)
 class EjmParams:
     """EJM iteration settings.
 
-    tol: pose accuracy aimed at [m for x, y; rad for φ].
+    iteration: "transpose" (eq. 19 as printed) or "newton" (eq. 19 with J_ext⁻¹ in place of J_extᵀ).
+    transpose_iterations: transpose iterations on the extended system per reference, at most; then
+        the f_c row is dropped and the pose alone is iterated (at most as many again).
+    tol: pose accuracy aimed at [m for x, y; rad for φ] (Newton; the transpose path's final polish).
     step_tol: a reference is done when the last Newton step moved no joint more than this [rad].
-    max_iterations: Newton iterations per reference, at most.
-    max_iteration_step: largest joint change of one iteration [rad].
-    max_reference_move: largest joint change from one reference to the next [rad], below the 10° rule.
+    max_iterations: Newton iterations per reference (transpose path: polish iterations), at most.
+    max_iteration_step: largest joint change of one Newton iteration [rad].
+    max_reference_move: largest joint change from one reference to the next [rad], below the 10° rule
+        (transpose path: a step that would go beyond it drops the f_c row for that reference).
     """
 
+    iteration: str = "transpose"
+    transpose_iterations: int = 200
     tol: float = 1e-6
     step_tol: float = 1e-4
     max_iterations: int = 50
@@ -71,6 +99,10 @@ class EjmParams:
     max_reference_move: float = math.radians(6.0)
 
     def __post_init__(self):
+        if self.iteration not in ITERATIONS:
+            raise ParameterError(f"`iteration` must be one of {', '.join(ITERATIONS)}, it is {self.iteration!r}")
+        if not (isinstance(self.transpose_iterations, int) and self.transpose_iterations >= 1):
+            raise ParameterError(f"`transpose_iterations` must be an integer ≥ 1, it is {self.transpose_iterations!r}")
         check_positive("tol", self.tol, " [m, rad]")
         check_positive("step_tol", self.step_tol, " [rad]")
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
@@ -125,6 +157,7 @@ def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result
     params = EjmParams() if params is None else params
     chain = Chain.of(problem)
     refs = problem.references
+    tolerance = problem.tolerance.tolist()
     # The configuration reached before q_prev, when that step converged on f_c = 0: the secant
     # through the two predicts the next one (a continuation method; one Newton iteration fewer).
     before: list | None = None
@@ -132,6 +165,9 @@ def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result
     def step(k: int, q_prev: np.ndarray) -> StepOutcome:
         nonlocal before
         prev = q_prev.tolist()
+        if params.iteration == "transpose":
+            q, it, failure = _transpose_correct(chain, refs[k].tolist(), prev, tolerance, params)
+            return StepOutcome(np.array(q), it, failure)
         q, it, converged, failure = _correct(chain, refs[k].tolist(), prev, _predict(chain, prev, before, params),
                                              params)
         before = prev if converged else None
@@ -181,6 +217,46 @@ def _correct(chain: Chain, ref: list, prev: list, q: list, params: EjmParams):
             if max(abs(v) for v in err) <= params.tol:
                 return q, it, True, None
     return q, params.max_iterations, False, None
+
+
+def _transpose_correct(chain: Chain, ref: list, prev: list, tolerance: list, params: EjmParams):
+    """Eq. 19 from ``prev`` for reference ``ref``: (q, iterations, failure).
+
+    ``δθ = α Ĵ_extᵀ ε̂`` (rows equilibrated, Buss's step length; linalg.transpose_step_small) while the
+    pose misses ε_d. The f_c row is dropped (pose alone, same iteration) once a step would take a joint
+    more than ``max_reference_move`` from ``prev`` or after ``transpose_iterations`` iterations (the
+    extended system has no solution close by: near a fold of f_c = 0, Ĵᵀε̂ → 0 with ε ≠ 0).
+    Then the pose is polished to ``tol`` without self-motion (a few Gauss–Newton steps, ≲ 1 mm of
+    tool motion): ε_d lets the tip sit 1 mm inside the contour, the tool capsule may only go 0.5 mm.
+    """
+    n = len(prev)
+    q = prev[:]
+    rows, full_its, it = n, 0, 0
+    while True:
+        if rows == n:
+            pose, _, d, _, fc, A = extended_system_small(chain, q)
+            if min(d) <= 0:
+                return q, it, "a guarded distance is ≤ 0: g = Σ 1/d is undefined"
+        else:
+            pose, A = forward_small(chain, q)[3:]
+            fc = []
+        err = _pose_error(pose, ref)
+        if all(abs(v) <= t for v, t in zip(err, tolerance, strict=True)):
+            break
+        if it - full_its >= params.transpose_iterations:
+            return q, it, (f"the transpose iteration missed ε_d after {full_its} iterations with f_c and "
+                           f"{it - full_its} without")
+        dq = transpose_step_small(A, [-v for v in err] + [-v for v in fc], rows)
+        if rows == n and (full_its >= params.transpose_iterations or max(
+                abs(a + v - b) for a, v, b in zip(q, dq, prev, strict=True)) > params.max_reference_move):
+            rows = 3  # the pose rows (m = 3 for a planar chain)
+            continue
+        q = [a + v for a, v in zip(q, dq, strict=True)]
+        it += 1
+        if rows == n:
+            full_its += 1
+    q, extra = _finish_pose(chain, ref, q, params)
+    return q, it + extra, None
 
 
 def _newton_or_descent(J: list, N: list, Jx: list, err: list, fc: list) -> list:

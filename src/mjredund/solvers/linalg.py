@@ -476,3 +476,31 @@ def solve_small(A: list, b: list) -> list:
     for i in range(n - 1, -1, -1):
         x[i] = (M[i][n] - sum(M[i][k] * x[k] for k in range(i + 1, n))) / M[i][i]
     return x
+
+
+def transpose_step_small(A: list, e: list, rows: int | None = None) -> list:
+    """One transpose-Jacobian step ``α Âᵀ ê`` for the system ``A δθ ≈ e`` (eq. 18 with K eliminated),
+    on its first ``rows`` rows (all by default), in floats.
+
+    Rows are equilibrated (``Â = D A``, ``ê = D e``, ``D = diag(1/‖A_i‖)``): each scaled residual is the
+    first-order joint distance [rad] to that row's level set, so the step does not depend on the units
+    of any row. ``α = ⟨ê, ÂÂᵀê⟩ / ‖ÂÂᵀê‖²`` minimises ``‖ê − α ÂÂᵀê‖`` (Buss, "Introduction to inverse
+    kinematics with Jacobian transpose, pseudoinverse and damped least squares methods", §4).
+    Zero rows of ``A`` are left out; a zero step is returned where ``Âᵀê = 0``.
+    """
+    rows = len(A) if rows is None else rows
+    n = len(A[0])
+    Ah, eh = [], []
+    for i in range(rows):
+        row = A[i]
+        size = math.sqrt(sum(v * v for v in row))
+        if size > 0.0:
+            Ah.append([v / size for v in row])
+            eh.append(e[i] / size)
+    g = [sum(Ah[i][c] * eh[i] for i in range(len(Ah))) for c in range(n)]
+    Ag = [sum(row[c] * g[c] for c in range(n)) for row in Ah]
+    den = sum(v * v for v in Ag)
+    if den == 0.0:
+        return [0.0] * n
+    alpha = sum(a * b for a, b in zip(eh, Ag, strict=True)) / den
+    return [alpha * v for v in g]
