@@ -25,7 +25,7 @@ from mjredund.errors import MjRedundError  # noqa: E402
 from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
 from mjredund.results import write_json  # noqa: E402
 from mjredund.solvers import METHODS, Problem, get_solver  # noqa: E402
-from mjredund.table import text_table  # noqa: E402
+from mjredund.table import markdown_table, text_table, write_readme_block  # noqa: E402
 from mjredund.verify import verify_rollout  # noqa: E402
 
 # Issue 6's goals on these machines [s].
@@ -70,6 +70,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-render", action="store_true", help="skip the render frame rate")
     p.add_argument("--json", metavar="PATH")
+    p.add_argument("--readme", action="store_true", help="also write the tables into README.md")
     args = p.parse_args(argv)
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
@@ -108,14 +109,22 @@ def main(argv=None) -> int:
                      round(goal_step * 1e6) if goal_step else None, round(f["circle_s"], 3), goal_circle,
                      (goal_step is None or f["step_median_s"] <= goal_step)
                      and (goal_circle is None or f["circle_s"] <= goal_circle)])
-    print(text_table(["method", "step median µs", "step p95 µs", "goal µs", "circle s", "goal s", "meets"], rows))
-    print()
-    print(text_table(["figure", "value", "goal", "meets"], [
+    method_headers = ["method", "step median µs", "step p95 µs", "goal µs", "circle s", "goal s", "meets"]
+    figure_headers = ["figure", "value", "goal", "meets"]
+    figures = [
         ["batch FK, 10 000 configurations [ms]", round(fk * 1e3, 3), 2, fk <= 2e-3],
         ["rollout + verification [× realtime]", round(rtf, 1), 50, rtf >= 50],
         ["render, 640×480 complete frames [fps]", None if fps is None else round(fps, 1), 60,
          None if fps is None else fps >= 60],
-    ]))
+    ]
+    print(text_table(method_headers, rows))
+    print()
+    print(text_table(figure_headers, figures))
+    if args.readme:
+        body = (f"{markdown_table(method_headers, rows)}\n\n{markdown_table(figure_headers, figures)}\n\n"
+                f"({args.clearance} mode, best of {args.repeats} circles per method; `python scripts/bench.py "
+                f"--readme` rewrites this.)")
+        write_readme_block(Path(__file__).resolve().parents[1] / "README.md", "bench", body)
     if args.json:
         write_json(args.json, {"methods": methods, "fk_batch_10000_s": fk, "rollout_realtime_factor": rtf,
                                "render_fps": fps, "clearance_mode": args.clearance, "repeats": args.repeats})

@@ -6,7 +6,6 @@ printed and written as Markdown into README.md between the reproduction markers.
 """
 
 import argparse
-import re
 import sys
 from pathlib import Path
 
@@ -19,13 +18,12 @@ from mjredund.errors import MjRedundError  # noqa: E402
 from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
 from mjredund.results import reference_record, write_json  # noqa: E402
 from mjredund.solvers import CLEARANCE_MODES, METHODS, Problem, get_solver  # noqa: E402
-from mjredund.table import markdown_table, text_table  # noqa: E402
+from mjredund.table import markdown_table, text_table, write_readme_block  # noqa: E402
 
 # Total joint displacement the paper reports (§5), CCP mode only [rad].
 PAPER_TOTAL = {"gpm-mxdc": 18.2, "gpm-rpf": 15.06, "ejm": 19.3, "ga": 13.49}
 HEADERS = ["method", "mode", "paper Σ|Δθ|", "ours Σ|Δθ|", "gap", "max pos err mm", "max ori err °",
            "min CCP mm", "min link mm", "median ms/step", "iter/step", "ok"]
-START, END = "<!-- reproduction:start -->", "<!-- reproduction:end -->"
 
 
 def run(model: str, modes, methods, seed: int, progress=True) -> list[dict]:
@@ -61,16 +59,6 @@ def rows(records: list[dict]) -> list[list]:
     return out
 
 
-def write_readme(readme: Path, table: str) -> None:
-    text = readme.read_text()
-    block = f"{START}\n{table}\n{END}"
-    if START in text and END in text:
-        text = re.sub(re.escape(START) + ".*?" + re.escape(END), lambda _: block, text, flags=re.S)
-    else:
-        text = text.rstrip("\n") + f"\n\n{block}\n"
-    readme.write_text(text)
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", default=str(DEFAULT_MODEL))
@@ -88,7 +76,7 @@ def main(argv=None) -> int:
     if args.json:
         write_json(args.json, records)
     if not args.no_readme:
-        write_readme(ROOT / "README.md", markdown_table(HEADERS, table))
+        write_readme_block(ROOT / "README.md", "reproduction", markdown_table(HEADERS, table))
         print("README.md: reproduction table updated")
     return 0 if all(r["success"] for r in records) else 1
 
