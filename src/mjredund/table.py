@@ -21,10 +21,13 @@ def text_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
 
 
 def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
-    head = "| " + " | ".join(headers) + " |"
+    def esc(text: str) -> str:  # a bare | would end the cell
+        return text.replace("|", "\\|")
+
+    head = "| " + " | ".join(esc(h) for h in headers) + " |"
     rule = "|" + "|".join("---:" if all(_is_number(r[i]) for r in rows) else "---"
                           for i in range(len(headers))) + "|"
-    body = ["| " + " | ".join(_cell(v) for v in row) + " |" for row in rows]
+    body = ["| " + " | ".join(esc(_cell(v)) for v in row) + " |" for row in rows]
     return "\n".join([head, rule, *body])
 
 
