@@ -177,6 +177,14 @@ def test_comparison_is_one_grid_as_long_as_the_longest(gl, arm, rollout, tmp_pat
     path = render.render_comparison(arm, rollouts, tmp_path / "sub" / "compare.mp4",
                                     captions={"a": "first", "b": "second"}, fps=20, tile=(320, 240))
     assert video_info(path) == (n_frames(rollout.time[-1], 20), (640, 480))
+    # The spare fourth cell lists the captions: dark text on a light panel, not the empty grey.
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = next(reader)
+    first = np.frombuffer(next(reader), dtype=np.uint8).reshape(meta["size"][1], meta["size"][0], 3)
+    reader.close()
+    spare = first[242:, 322:].astype(int)
+    assert (spare.mean(axis=2) < 80).mean() > 0.002
+    assert abs(float(np.median(spare)) - 245) < 6
 
 
 def test_failure_mid_video_leaves_nothing_and_keeps_the_old_file(gl, arm, rollout, tmp_path,

@@ -122,9 +122,14 @@ def _solve_one(args: argparse.Namespace, problem: Problem, method: str) -> tuple
     return record, ro
 
 
+def _optimum(records: list[dict[str, Any]]) -> float | None:
+    """The optimal method's total joint displacement, when it ran and succeeded."""
+    return next((r["total_joint_displacement"] for r in records if r["method"] == "optimal" and r["success"]),
+                None)
+
+
 def _print_summary(records: list[dict[str, Any]]) -> None:
-    optimum = next((r["total_joint_displacement"] for r in records
-                    if r["method"] == "optimal" and r["success"]), None)
+    optimum = _optimum(records)
     headers = ["method", "Σ|Δθ| rad", "pos err mm", "ori err °", "min CCP mm", "min link mm",
                "ms/step"]
     if optimum:
@@ -157,14 +162,17 @@ def _render(args, arm, problem: Problem, records, rollouts) -> None:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    optimum = _optimum(records)
     captions = {}
     for r in records:
         m = r["method"]
         if m not in rollouts:
             continue
         label = f"{m} ({problem.clearance})"
-        captions[m] = (f"{m}: Σ|Δθ| {r['total_joint_displacement']:.2f} rad, "
-                       f"min link {r['sim']['min_link_clearance'] * 1e3:.1f} mm")
+        gap = f" (×{r['total_joint_displacement'] / optimum:.2f})" if optimum else ""
+        captions[m] = (f"{m}: Σ|Δθ| {r['total_joint_displacement']:.2f} rad{gap}, "
+                       f"min link {r['sim']['min_link_clearance'] * 1e3:.1f} mm, "
+                       f"{'ok' if r['success'] else 'FAILED'}")
         _progress(args, f"{m}: rendering video…")
         video = render.render_rollout(arm, rollouts[m], out / f"{m}.mp4", label=label)
         print(f"wrote {video}")

@@ -137,6 +137,10 @@ def render_comparison(arm: Arm, rollouts: Mapping[str, Rollout], path: str | Pat
             tiles = [_Tile(arm, renderer, camera, r, name, captions.get(name, ""), fps, legend=j == 0)
                      for j, (name, r) in enumerate(rollouts.items())]
             canvas = np.full((rows * height, cols * width, 3), 235, dtype=np.uint8)  # empty cells grey
+            if captions and len(tiles) < rows * cols:  # the first spare cell lists the final figures
+                row, col = divmod(len(tiles), cols)
+                canvas[row * height:(row + 1) * height, col * width:(col + 1) * width] = \
+                    _summary(captions, height, width)
             # Thin grey rules between the tiles.
             rules_y = [row * height + d for row in range(1, rows) for d in (-1, 0)]
             rules_x = [col * width + d for col in range(1, cols) for d in (-1, 0)]
@@ -420,6 +424,20 @@ def _polyline(scene: mujoco.MjvScene, xy: np.ndarray, z: float, width: float, rg
     for a, b in zip(pts[:-1], pts[1:], strict=True):
         if np.any(a != b):
             _connector(scene, a, b, width, rgba)
+
+
+def _summary(captions: Mapping[str, str], height: int, width: int) -> np.ndarray:
+    """Every caption, one a line, on a plain panel ``(height, width, 3)``."""
+    image = Image.new("RGB", (width, height), (245, 245, 245))
+    draw = ImageDraw.Draw(image)
+    font, bold = _font(max(9, height // 32)), _font(max(10, height // 26), bold=True)
+    pad = max(6, height // 30)
+    draw.text((pad, pad), "final figures", font=bold, fill=(0, 0, 0))
+    y = 2 * pad + bold.size
+    for caption in captions.values():
+        draw.text((pad, y), caption, font=font, fill=(20, 20, 20))
+        y += font.size + pad // 2
+    return np.asarray(image)
 
 
 @cache
