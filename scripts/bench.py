@@ -25,6 +25,7 @@ from mjredund.errors import MjRedundError  # noqa: E402
 from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
 from mjredund.results import write_json  # noqa: E402
 from mjredund.solvers import METHODS, Problem, get_solver  # noqa: E402
+from mjredund.solvers.ejm import EjmParams  # noqa: E402
 from mjredund.table import markdown_table, text_table, write_readme_block  # noqa: E402
 from mjredund.verify import verify_rollout  # noqa: E402
 
@@ -43,15 +44,19 @@ def best_of(fn, repeats: int) -> float:
     return best
 
 
+# Variants worth timing beside the defaults: (label, method, params).
+VARIANTS = [("ejm/newton", "ejm", EjmParams(iteration="newton"))]
+
+
 def bench_methods(problem: Problem, repeats: int, seed: int) -> tuple[dict, dict]:
     """Per method: median and p95 step time over all repeats, and the fastest full circle."""
     out, paths = {}, {}
-    for m in METHODS:
-        solver = get_solver(m)
+    for m, method, params in [(m, m, None) for m in METHODS] + VARIANTS:
+        solver = get_solver(method)
         steps, circles = [], []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            result = solver(problem, None, np.random.default_rng(seed))
+            result = solver(problem, params, np.random.default_rng(seed))
             circles.append(time.perf_counter() - t0)
             steps.extend(result.step_times)
         out[m] = {"step_median_s": float(np.median(steps)), "step_p95_s": float(np.percentile(steps, 95)),
@@ -103,7 +108,7 @@ def main(argv=None) -> int:
 
     rows = []
     for m, f in methods.items():
-        goal_step = STEP_GOAL.get(m)
+        goal_step = STEP_GOAL.get(m.split("/")[0])
         goal_circle = CIRCLE_GOAL.get(m)
         rows.append([m, round(f["step_median_s"] * 1e6, 1), round(f["step_p95_s"] * 1e6, 1),
                      round(goal_step * 1e6) if goal_step else None, round(f["circle_s"], 3), goal_circle,
