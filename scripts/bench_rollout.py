@@ -18,19 +18,13 @@ from mjredund.verify import verify_rollout
 
 
 def joint_path(arm, method: str) -> tuple[np.ndarray, str]:
-    """The method's references on the seed task, or, if it fails, a smooth 120-step stand-in path."""
-    try:
-        from mjredund.solvers import Problem, solve
+    """The method's references on the seed task."""
+    from mjredund.solvers import Problem, solve
 
-        result = solve(method, Problem(arm, clearance="ccp"), None, np.random.default_rng(0))
-        if result.success:
-            return result.q, method
-        why = result.message
-    except Exception as exc:  # a solver still being written must not stop the benchmark
-        why = f"{type(exc).__name__}: {exc}"
-    k = np.arange(arm.contour_steps + 1)[:, None]
-    q = arm.home + 0.3 * np.sin(2 * np.pi * k / arm.contour_steps * np.array([1, 2, 3, 4])) * [1, 1, 0.5, 0.5]
-    return q, f"stand-in path ({method} unavailable: {why})"
+    result = solve(method, Problem(arm, clearance="ccp"), None, np.random.default_rng(0))
+    if not result.success:
+        raise SystemExit(f"bench_rollout.py: {method} failed: {result.message}")
+    return result.q, method
 
 
 def main(argv=None) -> int:
