@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SEED_XML
+from conftest import SEED_XML, five_link_xml
 
 from mjredund import clearance, kinematics
 from mjredund.cli import main
@@ -119,3 +119,24 @@ def test_no_usable_gl_backend_is_one_line_naming_mujoco_gl(tmp_path, backend):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and f"MUJOCO_GL={backend}" in lines[0] and "libegl1" in lines[0], proc.stderr
     assert not (tmp_path / "v").exists()
+
+
+def test_all_on_a_five_link_arm_runs_the_strategies_and_skips_the_optimum(capsys, tmp_path):
+    model = tmp_path / "planar5r.xml"
+    model.write_text(five_link_xml())
+    path = tmp_path / "all.json"
+    code, out, err = _run(capsys, "--method", "all", "--model", str(model), "--clearance", "links", "--no-sim",
+                          "--json", str(path))
+    records = json.loads(path.read_text())
+    assert [r["method"] for r in records] == ["gpm-mxdc", "gpm-rpf", "ejm", "ga"]
+    assert "optimal: skipped: the self-motion manifold is parameterised for one degree of redundancy" in err
+    assert code == (0 if all(r["success"] for r in records) else 1)
+    assert all(np.array(r["joint_references"]).shape[1] == 5 for r in records)
+
+
+def test_optimal_alone_on_a_five_link_arm_is_bad_input(capsys, tmp_path):
+    model = tmp_path / "planar5r.xml"
+    model.write_text(five_link_xml())
+    code, _, err = _run(capsys, "--method", "optimal", "--model", str(model), "--no-sim", "--quiet")
+    assert code == 2
+    assert err.startswith("run.py: error: the self-motion manifold is parameterised for one degree of redundancy")

@@ -74,6 +74,14 @@ def _run(args: argparse.Namespace) -> int:
         raise ParameterError("--render shows the simulated motion; drop --no-sim")
     arm = load_arm(args.model)
     problem = Problem(arm, args.clearance)
+    if args.method == "all":
+        from mjredund.selfmotion import check_one_redundancy
+
+        try:
+            check_one_redundancy(arm)
+        except MjRedundError as exc:  # the four strategies still apply; only the optimum cannot be scored
+            methods.remove("optimal")
+            _progress(args, f"optimal: skipped: {exc}")
     if args.render:
         from mjredund import render
 
