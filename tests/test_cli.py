@@ -140,3 +140,26 @@ def test_optimal_alone_on_a_five_link_arm_is_bad_input(capsys, tmp_path):
     code, _, err = _run(capsys, "--method", "optimal", "--model", str(model), "--no-sim", "--quiet")
     assert code == 2
     assert err.startswith("run.py: error: the self-motion manifold is parameterised for one degree of redundancy")
+
+
+def test_param_overrides_reach_the_solver_and_the_record(capsys, tmp_path):
+    path = tmp_path / "r.json"
+    code, _, _ = _run(capsys, "--method", "ejm", "--no-sim", "--param", "iteration=newton", "--json", str(path),
+                      "--quiet")
+    newton = json.loads(path.read_text())
+    code2, _, _ = _run(capsys, "--method", "ejm", "--no-sim", "--json", str(path), "--quiet")
+    default = json.loads(path.read_text())
+    assert (code, code2) == (0, 0)
+    assert newton["params"]["iteration"] == "newton" and default["params"]["iteration"] == "transpose"
+    assert newton["total_joint_displacement"] != default["total_joint_displacement"]
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--method", "ga", "--param", "foo=1"], "run.py: error: unknown parameter 'foo' for ga; valid: population, "),
+    (["--method", "ga", "--param", "population=-3"], "run.py: error: `population` must be an integer ≥ 2, it is -3"),
+    (["--method", "all", "--param", "elite=2"], "run.py: error: --param applies to one method; name it with --method"),
+    (["--method", "ga", "--param", "elite"], "run.py: error: --param takes NAME=VALUE, not 'elite'"),
+])
+def test_bad_params_are_one_line_and_exit_2(capsys, argv, message):
+    code, _, err = _run(capsys, *argv, "--no-sim", "--quiet")
+    assert code == 2 and err.startswith(message) and err.count("\n") == 1

@@ -7,6 +7,7 @@ message names the step and the requirement), 2 for bad input.
 from __future__ import annotations
 
 import argparse
+import ast
 import sys
 import time
 from pathlib import Path
@@ -16,7 +17,7 @@ import numpy as np
 
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
-from mjredund.solvers import CLEARANCE_MODES, METHODS, Problem, get_solver
+from mjredund.solvers import CLEARANCE_MODES, METHODS, Problem, get_solver, make_params
 from mjredund.table import text_table
 
 DEFAULT_OUT = Path("videos")
@@ -43,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render", action="store_true", help="write videos and figures of the executed motion")
     p.add_argument("--out", default=str(DEFAULT_OUT), help="folder for videos and figures (default: videos/)")
     p.add_argument("--json", metavar="PATH", help="write the result record(s) as JSON")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a parameter of the method (repeatable), e.g. psi_max=0.2 or iteration=newton; "
+                        "the names are the fields of the method's params dataclass")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
@@ -70,6 +74,10 @@ def _run(args: argparse.Namespace) -> int:
         get_solver(m)
     if not np.isfinite(args.step_time) or args.step_time <= 0:
         raise ParameterError(f"--step-time must be a positive number of seconds, it is {args.step_time:g}")
+    overrides = _parse_params(args.param)
+    if overrides and len(methods) > 1:
+        raise ParameterError("--param applies to one method; name it with --method")
+    params = make_params(methods[0], overrides) if overrides else None
     if args.render and args.no_sim:
         raise ParameterError("--render shows the simulated motion; drop --no-sim")
     arm = load_arm(args.model)
@@ -89,7 +97,7 @@ def _run(args: argparse.Namespace) -> int:
 
     records, rollouts = [], {}
     for m in methods:
-        rec, ro = _solve_one(args, problem, m)
+        rec, ro = _solve_one(args, problem, m, params)
         records.append(rec)
         if ro is not None:
             rollouts[m] = ro
@@ -107,13 +115,28 @@ def _run(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _solve_one(args: argparse.Namespace, problem: Problem, method: str) -> tuple[dict[str, Any], Any]:
+def _parse_params(items: list[str]) -> dict[str, Any]:
+    """``NAME=VALUE`` pairs; a VALUE is a Python literal (number, tuple, None, True) or else a string."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name.strip():
+            raise ParameterError(f"--param takes NAME=VALUE, not '{item}'")
+        try:
+            value = ast.literal_eval(text.strip())
+        except (ValueError, SyntaxError):
+            value = text.strip()
+        out[name.strip()] = value
+    return out
+
+
+def _solve_one(args: argparse.Namespace, problem: Problem, method: str, params=None) -> tuple[dict[str, Any], Any]:
     from mjredund.results import reference_record
 
     _progress(args, f"{method}: solving {problem.steps} steps ({problem.clearance} mode)…")
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
-    result = get_solver(method)(problem, None, rng)
+    result = get_solver(method)(problem, params, rng)
     record = reference_record(problem, result, args.seed)
     _progress(args, f"{method}: solved in {time.perf_counter() - t0:.2f} s: {record['message']}")
     if args.no_sim:
