@@ -98,13 +98,15 @@ def test_a_broken_requirement_exits_1_naming_the_step(capsys, tmp_path):
     thick.write_text(SEED_XML.replace('<geom type="capsule" size="0.005" contype="1"',
                                       '<geom type="capsule" size="0.02" contype="1"'))
     path = tmp_path / "r.json"
-    code, _, err = _run(capsys, "--method", "ga", "--model", str(thick), "--clearance", "links", "--no-sim",
+    code, _, err = _run(capsys, "--method", "ga", "--model", str(thick), "--clearance", "links",
                         "--json", str(path), "--quiet")
     assert code == 1
     assert re.search(r"^ga: FAILED: step \d+: .*link clearance", err, re.M)
     rec = json.loads(path.read_text())
     assert rec["success"] is False and re.match(r"step \d+: ", rec["message"])
     assert len(rec["joint_references"]) == int(rec["message"].split()[1].rstrip(":"))
+    # The steps it reached are still simulated and verified.
+    assert len(rec["sim"]["qpos"]) == len(rec["joint_references"]) and rec["sim"]["contacts"] == 0
 
 
 @pytest.mark.parametrize("backend", ["glfw", "osmesa"])

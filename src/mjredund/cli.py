@@ -145,7 +145,8 @@ def _solve_one(args: argparse.Namespace, problem: Problem, method: str, params=N
 
     _progress(args, f"{method}: simulating {len(result.q) - 1} steps of {args.step_time:g} s in MuJoCo…")
     ro = simulate.rollout(problem.arm, result.q, step_time=args.step_time)
-    ver = verify.verify_rollout(problem.arm, ro, problem.clearance, problem.references)
+    # A failed method is still simulated over the steps it reached.
+    ver = verify.verify_rollout(problem.arm, ro, problem.clearance, problem.references[: len(result.q)])
     record["sim"] = ver.to_sim_dict()
     if record["success"] and not ver.ok:
         record["success"] = False
