@@ -47,6 +47,20 @@ def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path, argv, message):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_unusable_outputs_and_options_are_refused_before_any_work(capsys, tmp_path):
+    (tmp_path / "taken").write_text("a file, not a folder")
+    cases = [
+        (["--no-sim", "--json", str(tmp_path)], f"run.py: error: --json must name a file, '{tmp_path}' is a folder"),
+        (["--render", "--out", str(tmp_path / "taken" / "v")], "run.py: error: --out: cannot create folder "),
+        (["--no-sim", "--seed", "-1"], "run.py: error: --seed must be a whole number ≥ 0, it is -1"),
+        (["--step-time", "0.001"], "run.py: error: step_time must be at least the model timestep 0.002 s, got 0.001"),
+    ]
+    for argv, message in cases:
+        code, out, err = _run(capsys, "--method", "ga", *argv, "--quiet")
+        assert code == 2 and err.startswith(message) and err.count("\n") == 1, (argv, err)
+        assert out == ""  # refused before solving: no summary table
+
+
 def test_models_that_break_the_conventions_exit_2(capsys, tmp_path):
     broken = tmp_path / "broken.xml"
     broken.write_text(SEED_XML.replace('pos="0.2 0 0" size="0.03 0.1"', 'pos="0 0.2 0" size="0.03 0.1"'))

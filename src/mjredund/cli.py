@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import os
 import sys
 import time
 from pathlib import Path
@@ -80,7 +81,18 @@ def _run(args: argparse.Namespace) -> int:
     params = make_params(methods[0], overrides) if overrides else None
     if args.render and args.no_sim:
         raise ParameterError("--render shows the simulated motion; drop --no-sim")
+    if args.seed < 0:
+        raise ParameterError(f"--seed must be a whole number ≥ 0, it is {args.seed}")
+    if args.render:
+        from mjredund import render
+
+        render.check_gl()
+    _check_outputs(args)
     arm = load_arm(args.model)
+    if not args.no_sim:
+        from mjredund.simulate import check_step_time
+
+        check_step_time(args.step_time, arm.model.opt.timestep)
     problem = Problem(arm, args.clearance)
     if args.method == "all":
         from mjredund.selfmotion import check_one_redundancy
@@ -90,10 +102,6 @@ def _run(args: argparse.Namespace) -> int:
         except MjRedundError as exc:  # the four strategies still apply; only the optimum cannot be scored
             methods.remove("optimal")
             _progress(args, f"optimal: skipped: {exc}")
-    if args.render:
-        from mjredund import render
-
-        render.check_gl()
 
     records, rollouts = [], {}
     for m in methods:
@@ -113,6 +121,26 @@ def _run(args: argparse.Namespace) -> int:
     for r in failed:
         print(f"{r['method']}: FAILED: {r['message']}", file=sys.stderr)
     return 1 if failed else 0
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Refuse, before any work, output places that cannot be written."""
+    if args.json:
+        target = Path(args.json)
+        if target.is_dir():
+            raise ParameterError(f"--json must name a file, '{args.json}' is a folder")
+        _check_folder(target.parent, "--json")
+    if args.render:
+        _check_folder(Path(args.out), "--out")
+
+
+def _check_folder(folder: Path, option: str) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ParameterError(f"{option}: cannot create folder '{folder}': {exc.strerror}") from None
+    if not os.access(folder, os.W_OK):
+        raise ParameterError(f"{option}: folder '{folder}' is not writable")
 
 
 def _parse_params(items: list[str]) -> dict[str, Any]:
