@@ -10,6 +10,9 @@ from mjredund.model import Arm
 
 # ε_d: |x − x_d|, |y − y_d| [m] and |φ − φ_d| [rad] at every step k ≥ 1 (paper §5).
 TOLERANCE = np.array([1e-3, 1e-3, math.radians(0.1)])
+# ccp: avoidance acts on the configuration control points (the paper); links: on the whole link
+# geometry (SPEC §3).
+CLEARANCE_MODES = ("ccp", "links")
 # Largest joint move between consecutive references: a reference path is a motion (SPEC §1).
 MAX_JOINT_STEP = math.radians(10.0)
 

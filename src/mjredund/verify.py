@@ -30,8 +30,8 @@ import numpy as np
 from mjredund import kinematics, simulate, task
 from mjredund.errors import ParameterError
 from mjredund.model import Arm
+from mjredund.task import CLEARANCE_MODES
 
-CLEARANCE_MODES = ("ccp", "links")
 LINKS_MIN_CLEARANCE = 9.5e-3  # [m] links mode, whole executed motion
 PATH_POSITION_TOL = 1e-3  # [m] executed tool vs reference path
 PATH_ORIENTATION_TOL = math.radians(0.2)  # [rad]

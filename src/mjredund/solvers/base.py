@@ -13,9 +13,8 @@ import numpy as np
 from mjredund import clearance, kinematics
 from mjredund.errors import ParameterError
 from mjredund.model import Arm
-from mjredund.task import MAX_JOINT_STEP, TOLERANCE, pose_error, references, within_tolerance
+from mjredund.task import CLEARANCE_MODES, MAX_JOINT_STEP, TOLERANCE, pose_error, references, within_tolerance
 
-CLEARANCE_MODES = ("ccp", "links")
 CCP_D0 = 0.015  # [m] paper's d0, CCP to obstacle surface (ccp mode)
 LINK_D0 = 0.010  # [m] surface clearance of links 1..n-1 (links mode; SPEC §3)
 # The tool rides on the contour by design; its capsule may dip this far into the obstacle (SPEC §3).
