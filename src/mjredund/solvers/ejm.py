@@ -22,8 +22,8 @@ extended system has no solution close by. Then the pose is polished to ``tol`` b
 without self-motion (≲ 1 mm of tool motion): ε_d lets the tip sit 1 mm inside the contour, the tool
 capsule may only go 0.5 mm in (SPEC §3).
 Measured on the seed task (MuJoCo figures): ccp 17.46 rad, links 1–3 ≥ 5.1 mm (CCPs ≥ 15.2 mm);
-links 17.94 rad, links 1–3 ≥ 14.1 mm; tool ≥ −0.001 mm; median 34 iterations (max 229) and 1.5–2.5 ms per step (the
-transpose iteration converges linearly: far over the 200 µs goal). The totals move by < 0.02 rad
+links 17.94 rad, links 1–3 ≥ 14.1 mm; tool ≥ −0.001 mm; median 34 iterations (max 229): the transpose iteration
+converges linearly, 1.5–2.5 ms per step in Python floats, ~50 µs compiled (ejm_kernel). The totals move by < 0.02 rad
 for ``transpose_iterations`` 150–1000 (at 100, links mode misses ε_d at k = 66: there the pose alone
 needs more than 100 transpose iterations) and span 16.9–18.0 rad (ccp) for ``max_reference_move`` 4–8°
 (links mode at 4°: 9.8 mm, under the 10 mm requirement). In ccp mode, beyond k ≈ 80 the tracked minimum of g
@@ -46,7 +46,9 @@ Measured: ccp 22.45 rad (over the paper's 19.3), links 1–3 ≥ 26.5 mm; links 
 3 iterations and ~150 µs per step.
 
 The iterations run on linalg's float path (``extended_system_small``, ``transpose_step_small``); the
-numpy functions here are its tested reference.
+numpy functions here are its tested reference. Where numba is installed, the transpose path runs
+compiled (ejm_kernel: the same floating-point operations in the same order, so the same references
+to the last bit, which matters because the iteration is chaotic).
 """
 
 from __future__ import annotations
@@ -162,10 +164,21 @@ def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result
     # through the two predicts the next one (a continuation method; one Newton iteration fewer).
     before: list | None = None
 
+    kernel = _compiled_transpose() if params.iteration == "transpose" else None
+    if kernel is not None:
+        arrays = kernel.chain_arrays(chain)
+        tolerance_array = np.array(tolerance)
+        settings = (params.transpose_iterations, params.max_reference_move, params.tol, params.max_iterations)
+        # The first call compiles the kernel (~10 s) or loads it from numba's cache (~0.4 s): not in a step's time.
+        kernel.transpose_correct(*arrays, refs[0], problem.arm.home.astype(float), tolerance_array, *settings)
+
     def step(k: int, q_prev: np.ndarray) -> StepOutcome:
         nonlocal before
+        if kernel is not None:
+            q, it, status, full_its = kernel.transpose_correct(*arrays, refs[k], q_prev, tolerance_array, *settings)
+            return StepOutcome(q, it, _transpose_failure(status, it, full_its))
         prev = q_prev.tolist()
-        if params.iteration == "transpose":
+        if params.iteration == "transpose":  # numba is not installed
             q, it, failure = _transpose_correct(chain, refs[k].tolist(), prev, tolerance, params)
             return StepOutcome(np.array(q), it, failure)
         q, it, converged, failure = _correct(chain, refs[k].tolist(), prev, _predict(chain, prev, before, params),
@@ -219,6 +232,32 @@ def _correct(chain: Chain, ref: list, prev: list, q: list, params: EjmParams):
     return q, params.max_iterations, False, None
 
 
+def _compiled_transpose():
+    """The numba kernel of :func:`_transpose_correct` (module ejm_kernel, same results to the last bit),
+    or None where numba is not installed: then the Python path runs, ~10× slower."""
+    try:
+        from mjredund.solvers import ejm_kernel
+    except ImportError:
+        return None
+    return ejm_kernel
+
+
+def _transpose_failure(status: int, it: int, full_its: int) -> str | None:
+    """The failure message of ejm_kernel's status code (0: none), as :func:`_transpose_correct` words it."""
+    if status == 1:
+        return _DISTANCE_FAILURE
+    if status == 2:
+        return _missed_failure(full_its, it - full_its)
+    return None
+
+
+_DISTANCE_FAILURE = "a guarded distance is ≤ 0: g = Σ 1/d is undefined"
+
+
+def _missed_failure(full_its: int, pose_its: int) -> str:
+    return f"the transpose iteration missed ε_d after {full_its} iterations with f_c and {pose_its} without"
+
+
 def _transpose_correct(chain: Chain, ref: list, prev: list, tolerance: list, params: EjmParams):
     """Eq. 19 from ``prev`` for reference ``ref``: (q, iterations, failure).
 
@@ -236,7 +275,7 @@ def _transpose_correct(chain: Chain, ref: list, prev: list, tolerance: list, par
         if rows == n:
             pose, _, d, _, fc, A = extended_system_small(chain, q)
             if min(d) <= 0:
-                return q, it, "a guarded distance is ≤ 0: g = Σ 1/d is undefined"
+                return q, it, _DISTANCE_FAILURE
         else:
             pose, A = forward_small(chain, q)[3:]
             fc = []
@@ -244,8 +283,7 @@ def _transpose_correct(chain: Chain, ref: list, prev: list, tolerance: list, par
         if all(abs(v) <= t for v, t in zip(err, tolerance, strict=True)):
             break
         if it - full_its >= params.transpose_iterations:
-            return q, it, (f"the transpose iteration missed ε_d after {full_its} iterations with f_c and "
-                           f"{it - full_its} without")
+            return q, it, _missed_failure(full_its, it - full_its)
         dq = transpose_step_small(A, [-v for v in err] + [-v for v in fc], rows)
         if rows == n and (full_its >= params.transpose_iterations or max(
                 abs(a + v - b) for a, v, b in zip(q, dq, prev, strict=True)) > params.max_reference_move):
