@@ -50,14 +50,26 @@ class Rollout:
     link_distances: np.ndarray  # (T, n) mj_geomDistance of each link geom to the obstacle [m]
     contacts: np.ndarray  # (T, n) number of link–obstacle contacts of each link
     wall_time: float  # [s] spent in the rollout, verification included
-    # Added fields (the renderer does not need them):
-    q_target: np.ndarray | None = None  # (T, n) the interpolated joint reference q_d(t) [rad]
-    ref_index: np.ndarray | None = None  # (K + 1,) physics sample nearest to each t_k = k · step_time
-    timestep: float = 0.0  # [s] the model's physics timestep
 
     @property
     def realtime_factor(self) -> float:
         return float(self.time[-1] / self.wall_time) if self.wall_time > 0 else float("inf")
+
+    @property
+    def timestep(self) -> float:
+        """[s] between samples: the model's physics timestep."""
+        return float(self.time[1] - self.time[0]) if len(self.time) > 1 else self.step_time
+
+    @property
+    def q_target(self) -> np.ndarray:
+        """``(T, n)`` the interpolated joint reference q_d(t) at every sample [rad]."""
+        return reference_path(self.q_refs, self.step_time, self.time)
+
+    @property
+    def ref_index(self) -> np.ndarray:
+        """``(K + 1,)`` the sample nearest to each reference time t_k = k · step_time."""
+        k = np.arange(len(self.q_refs))
+        return np.minimum(np.round(k * self.step_time / self.timestep).astype(int), len(self.time) - 1)
 
 
 def check_step_time(step_time: float, timestep: float) -> float:
@@ -211,9 +223,7 @@ def rollout(arm: Arm, q_refs: np.ndarray, step_time: float = DEFAULT_STEP_TIME) 
                 contacts[i, link] += 1
 
     _check_stable(data)
-    ref_index = np.minimum(np.round(np.arange(big_k + 1) * step_time / h).astype(int), n_steps)
     return Rollout(
         q_refs=q_refs, step_time=step_time, time=t, qpos=qpos, ctrl=ctrl, tool_pose=pose,
         link_distances=dist, contacts=contacts, wall_time=time.perf_counter() - wall_start,
-        q_target=q_d, ref_index=ref_index, timestep=h,
     )

@@ -129,12 +129,9 @@ def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str,
     link_contacts = rollout.contacts[:, : n - 1]
     per_step = link_contacts.sum(axis=1)
 
-    h = rollout.time[1] - rollout.time[0] if len(rollout.time) > 1 else rollout.step_time
-    ref_index = np.minimum(np.round(np.arange(big_k + 1) * rollout.step_time / h).astype(int),
-                           len(rollout.time) - 1)
+    ref_index = rollout.ref_index
     pos_err, ang_err = _pose_errors(rollout.tool_pose[ref_index[1:]], references[1:])
-    path = kinematics.tool_pose(arm, simulate.reference_path(rollout.q_refs, rollout.step_time,
-                                                             rollout.time))
+    path = kinematics.tool_pose(arm, rollout.q_target)
     path_pos, path_ang = _pose_errors(rollout.tool_pose, path)
 
     message = _first_failure(rollout, clearance_mode, links, link_contacts, path_pos, path_ang)
@@ -163,7 +160,7 @@ def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str,
         message=message,
         time=rollout.time[ref_index].copy(),
         qpos=rollout.qpos[ref_index].copy(),
-        timestep=float(h),
+        timestep=rollout.timestep,
         physics_steps=len(rollout.time) - 1,
     )
 
