@@ -130,8 +130,7 @@ def _greedy_path(problem: Problem, samples: int = 3600) -> np.ndarray | None:
 def test_not_worse_than_a_greedy_path(runs, mode):
     problem, result = runs[mode]
     greedy = _greedy_path(problem)
-    if greedy is None:
-        pytest.skip("the greedy path ran into a dead end")
+    assert greedy is not None, "the greedy comparison path ran into a dead end"
     assert np.abs(pose_error(kinematics.tool_pose(problem.arm, greedy[1:]), problem.references[1:])).max() < 1e-9
     assert _total(result.q) <= _total(greedy)
 
@@ -140,12 +139,8 @@ def test_not_worse_than_a_greedy_path(runs, mode):
 @pytest.mark.parametrize("method", list(solvers.SOLVERS))
 def test_not_worse_than_any_other_method(runs, mode, method):
     problem = runs[mode][0]
-    try:
-        other = solvers.SOLVERS[method](problem, None, np.random.default_rng(0))
-    except NotImplementedError:
-        pytest.skip(f"{method} is not written yet")
-    if not other.success:
-        pytest.skip(f"{method} failed ({other.message}): no full path to compare")
+    other = solvers.SOLVERS[method](problem, None, np.random.default_rng(0))
+    assert other.success, other.message
     assert _total(runs[mode][1].q) <= _total(other.q) + 1e-9
 
 
