@@ -1,0 +1,195 @@
+"""Sweep methods over tasks, clearance modes, seeds and parameter values into a results database.
+
+The cases are the product tasks × methods × modes × seeds × parameter values; a seed applies to
+stochastic methods only. Each finished case is one row of the SQLite database (docs/results-db.md); a
+rerun of the same command skips the rows already there. Cases run on every core by default, or on a Dask
+cluster with --scheduler.
+
+Exit status: 0 when every case ran, whatever its verdict; 2 for bad input (nothing created); 130 when
+interrupted (every row committed so far stays).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import itertools
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any, NoReturn
+
+from mjredund.errors import MjRedundError, ParameterError
+from mjredund.task import CLEARANCE_MODES
+
+PROG = "sweep.py"
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, not the usage block
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--tasks", required=True, metavar="T",
+                   help="a suite file (.toml), a folder of MJCF models, or one MJCF model")
+    p.add_argument("--methods", default="all", metavar="LIST",
+                   help="comma-separated method names, or all (default: all)")
+    p.add_argument("--modes", default=",".join(CLEARANCE_MODES), metavar="LIST",
+                   help="clearance modes, comma-separated (default: %(default)s)")
+    p.add_argument("--seeds", default="0", metavar="S",
+                   help="seeds of the stochastic methods: 0-9, 3 or 0,2,5-7 (default: 0)")
+    p.add_argument("--param", action="append", default=[], metavar="METHOD.NAME=V1,V2,…",
+                   help="sweep a parameter of one method over values (repeatable; the product is taken)")
+    p.add_argument("--db", required=True, metavar="PATH", help="results database (SQLite), created if missing")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local worker processes (default: every core; 0: in this process, no timeouts)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on the Dask cluster at ADDRESS, e.g. tcp://host:8786")
+    p.add_argument("--sim", action="store_true", help="simulate and verify every case in MuJoCo too")
+    p.add_argument("--step-time", type=float, default=0.05,
+                   help="simulated seconds per reference step with --sim (default: %(default)s)")
+    p.add_argument("--case-timeout", type=float, default=None, metavar="S",
+                   help="a case running longer is stopped and recorded with status timeout")
+    p.add_argument("--retry-errors", action="store_true",
+                   help="run again the cases recorded with status error or timeout")
+    p.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                   help="import MODULE first, in the driver and every worker (it may register methods)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return _run(args)
+    except MjRedundError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; the rows written so far are kept, the same command resumes",
+              file=sys.stderr)
+        return 130
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+def parse_grid(items: list[str], methods: list[str]) -> dict[str, list[dict[str, Any]]]:
+    """``METHOD.NAME=V1,V2`` items → per method the list of override sets, each validated."""
+    from mjredund import sweep
+    from mjredund.solvers import make_params
+
+    values: dict[str, dict[str, list[Any]]] = {}
+    for item in items:
+        lhs, sep, rhs = item.partition("=")
+        method, dot, name = lhs.strip().rpartition(".")
+        if not sep or not dot or not method or not name or not rhs.strip():
+            raise ParameterError(f"--param takes METHOD.NAME=V1,V2,…, not '{item}'")
+        if method not in methods:
+            raise ParameterError(f"--param {item}: method '{method}' is not swept (--methods: {', '.join(methods)})")
+        if name in values.get(method, {}):
+            raise ParameterError(f"--param {method}.{name} is given twice")
+        values.setdefault(method, {})[name] = [_parse_value(v) for v in sweep.split_values(rhs)]
+    grids = {}
+    for method, by_name in values.items():
+        names = list(by_name)
+        combos = [dict(zip(names, vs, strict=True)) for vs in itertools.product(*by_name.values())]
+        for c in combos:
+            make_params(method, c)  # refuse a bad value now, not in every case
+        grids[method] = combos
+    return grids
+
+
+def _check_db(path: Path) -> None:
+    """Refuse, before anything is created, a database place that cannot work."""
+    from mjredund import resultsdb
+
+    if path.is_dir():
+        raise ParameterError(f"--db must name a file, '{path}' is a folder")
+    if path.exists():
+        resultsdb.open_existing(path).close()  # another schema or not a database: one line, untouched
+        if not os.access(path, os.W_OK):
+            raise ParameterError(f"--db: '{path}' is not writable")
+        return
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise ParameterError(f"--db: folder '{parent}' does not exist")
+    if not os.access(parent, os.W_OK):
+        raise ParameterError(f"--db: folder '{parent}' is not writable")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from mjredund import suites, sweep
+    from mjredund.solvers import METHODS
+
+    sweep.import_plugins(args.plugin)
+    methods = list(METHODS) if args.methods.strip() == "all" else [m.strip() for m in args.methods.split(",")]
+    for m in methods:
+        if m not in METHODS:
+            raise ParameterError(f"--methods: unknown method '{m}'; valid: {', '.join(METHODS)}, all")
+    if len(set(methods)) != len(methods):
+        raise ParameterError("--methods names a method twice")
+    modes = [m.strip() for m in args.modes.split(",")]
+    for m in modes:
+        if m not in CLEARANCE_MODES:
+            raise ParameterError(f"--modes: unknown clearance mode '{m}'; valid: {', '.join(CLEARANCE_MODES)}")
+    if len(set(modes)) != len(modes):
+        raise ParameterError("--modes names a mode twice")
+    seeds = sweep.parse_seeds(args.seeds)
+    grids = parse_grid(args.param, methods)
+    if args.workers is not None and args.scheduler:
+        raise ParameterError("--workers and --scheduler exclude each other: local processes or a Dask cluster")
+    workers = sweep.default_workers() if args.workers is None else args.workers
+    if workers < 0:
+        raise ParameterError(f"--workers must be ≥ 0, it is {workers}")
+    if args.case_timeout is not None:
+        if not (math.isfinite(args.case_timeout) and args.case_timeout > 0):
+            raise ParameterError(f"--case-timeout must be a positive number of seconds, it is {args.case_timeout:g}")
+        if workers == 0 and not args.scheduler:
+            raise ParameterError("--case-timeout needs worker processes (--workers ≥ 1) to stop a case")
+    if args.sim and not (math.isfinite(args.step_time) and args.step_time > 0):
+        raise ParameterError(f"--step-time must be a positive number of seconds, it is {args.step_time:g}")
+    db = Path(args.db)
+    _check_db(db)
+
+    tasks, gen = suites.load_tasks(args.tasks)
+    if args.sim:
+        from mjredund.simulate import check_step_time
+
+        for t in tasks:
+            check_step_time(args.step_time, t.arm().model.opt.timestep)
+    cases = sweep.plan_cases(tasks, methods, modes, seeds, grids)
+    if not cases:
+        raise ParameterError("the sweep has no cases (the optimum needs four-joint tasks)")
+    say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
+    if gen is not None and gen.rejected:
+        say(f"suite: {len(gen.tasks)} tasks from {gen.draws} draws; thrown away "
+            f"{gen.rejected_fraction:.0%}: " + ", ".join(f"{n} {why}" for why, n in gen.rejected.items()))
+
+    if args.scheduler:
+        pool = sweep.DaskPool(args.scheduler, args.plugin, args.case_timeout)
+    elif workers == 0:
+        pool = sweep.InlinePool(args.plugin)
+    else:
+        pool = sweep.LocalPool(min(workers, len(cases)), args.plugin, args.case_timeout)
+    say(f"{len(tasks)} tasks, {len(cases)} cases on {pool.description} → {db}")
+    try:
+        out = sweep.run_sweep(db, tasks, cases, pool, simulate=args.sim, step_time=args.step_time,
+                              retry_errors=args.retry_errors, progress=not args.quiet)
+    finally:
+        pool.close()
+    if not args.quiet:
+        from mjredund.table import text_table
+
+        headers, rows = sweep.summary_rows(db, cases)
+        print(text_table(headers, rows))
+        w = out.written
+        print(f"{sum(w.values())} runs written ({w['ok']} ok, {w['failed']} failed, {w['error']} error, "
+              f"{w['timeout']} timeout), {out.skipped} already in {db}")
+    return 0
