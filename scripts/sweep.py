@@ -3,4 +3,5 @@ import sys
 
 from mjredund.sweep_cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # worker processes are spawned and import this module again
+    sys.exit(main())

@@ -245,6 +245,9 @@ class InlinePool:
 def _worker_main(conn, plugins: Sequence[str]) -> None:
     """A local worker: jobs in, rows out, over one pipe, until told to stop (None) or the pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
+    import mjredund.results  # noqa: F401 — before "ready", so that no case's clock pays for imports
+    import mjredund.solvers  # noqa: F401
+
     import_plugins(plugins)
     conn.send(("ready", None))
     while True:
@@ -292,7 +295,8 @@ class LocalPool:
         self._plugins = tuple(plugins)
         self._timeout = case_timeout
         self._failed_starts = 0
-        self._workers = [_Worker(self._ctx, self._plugins) for _ in range(workers)]
+        self._size = workers
+        self._workers: list[_Worker] = []  # started by the first run that has jobs
 
     def _replace(self, w: _Worker) -> None:
         w.stop(kill=True)
@@ -300,6 +304,8 @@ class LocalPool:
 
     def run(self, jobs: Iterable[tuple[str, dict]]) -> Iterator[tuple[str, dict]]:
         queue = collections.deque(jobs)
+        if queue and not self._workers:
+            self._workers = [_Worker(self._ctx, self._plugins) for _ in range(min(self._size, len(queue)))]
         while queue or any(w.job for w in self._workers):
             for w in self._workers:
                 if w.ready and w.job is None and queue:
@@ -407,7 +413,8 @@ class DaskPool:
                 if self._timeout is not None:
                     wait_s = max(0.01, min(t for _, t, _ in running.values()) + self._timeout - time.monotonic())
                 try:
-                    finished, _ = wait(list(running), timeout=wait_s, return_when="FIRST_COMPLETED")
+                    with self.client.as_current():
+                        finished, _ = wait(list(running), timeout=wait_s, return_when="FIRST_COMPLETED")
                 except TimeoutError:
                     finished = set()
                 for fut in finished:

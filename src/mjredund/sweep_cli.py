@@ -177,7 +177,7 @@ def _run(args: argparse.Namespace) -> int:
     elif workers == 0:
         pool = sweep.InlinePool(args.plugin)
     else:
-        pool = sweep.LocalPool(min(workers, len(cases)), args.plugin, args.case_timeout)
+        pool = sweep.LocalPool(workers, args.plugin, args.case_timeout)
     say(f"{len(tasks)} tasks, {len(cases)} cases on {pool.description} → {db}")
     try:
         out = sweep.run_sweep(db, tasks, cases, pool, simulate=args.sim, step_time=args.step_time,
