@@ -1,6 +1,6 @@
 <mujoco model="planar4r">
   <!-- Planar 4R lab arm of the Institute of Solid Mechanics (paper §5) and its circular obstacle.
-       Numbers and corrections: models/README.md. Conventions: SPEC §4. -->
+       Numbers and corrections: models/README.md. -->
   <compiler angle="radian" autolimits="true"/>
 
   <!-- Physics at 2 ms (25 steps per 50 ms reference step; implicitfast treats joint and servo damping
@@ -11,7 +11,7 @@
 
   <visual>
     <global offwidth="1920" offheight="1080"/>
-    <!-- No MSAA and no shadow map: 5 ms instead of 80 ms a frame on a CPU renderer (MUJOCO.md). -->
+    <!-- No MSAA and no shadow map: 5 ms instead of 80 ms a frame on a CPU renderer. -->
     <quality offsamples="0" shadowsize="0"/>
     <!-- Dim enough that the light table does not saturate to white and the grey obstacle stands out. -->
     <headlight ambient="0.3 0.3 0.3" diffuse="0.3 0.3 0.3" specular="0.05 0.05 0.05"/>
@@ -22,7 +22,7 @@
       <joint type="hinge" axis="0 0 1" damping="0.01" armature="0.002"/>
       <!-- Servo stiffness for when the feed-forward's model is wrong: with the inertia in it off by 25 %,
            kp = 400 keeps 8-degree-a-step motions within 0.3 mm / 0.07 deg of their path (kp = 80: 0.9 mm /
-           0.22 deg, out of spec). dampratio 2.5: overdamped (1 is underdamped on this chain, MUJOCO.md);
+           0.22 deg, out of spec). dampratio 2.5: overdamped (1 is underdamped on this chain);
            omega * timestep <= 0.9, stable. Joint damping and armature (motor inertia) as in the foundation. -->
       <position kp="400" dampratio="2.5"/>
       <site type="sphere" size="0.004" group="3"/>
@@ -49,7 +49,7 @@
           contype="0" conaffinity="0"/>
 
     <!-- Obstacle: circle r = 0.03 m at (0.2, 0) (the paper prints (0, 0.2); see models/README.md).
-         Tall, so that MuJoCo's penetration normals stay in the plane (MUJOCO.md). -->
+         Tall, so that MuJoCo's penetration normals stay in the plane. -->
     <geom name="obstacle" type="cylinder" pos="0.2 0 0" size="0.03 0.1" contype="0" conaffinity="1"
           rgba="0.55 0.55 0.55 0.8"/>
 

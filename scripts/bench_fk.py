@@ -3,16 +3,13 @@
 
 import argparse
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+import mujoco
+import numpy as np
+from bench import best_of  # scripts/ is on the path of a script run from it
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from bench import best_of  # noqa: E402  (scripts/ is on the path of a script run from it)
-
-from mjredund import kinematics  # noqa: E402
-from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
+from mjredund import kinematics
+from mjredund.model import DEFAULT_MODEL, load_arm
 
 
 def main(argv=None) -> int:

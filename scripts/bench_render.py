@@ -19,7 +19,7 @@ from mjredund import render, simulate
 from mjredund.errors import MjRedundError
 from mjredund.model import load_arm
 from mjredund.solvers import get_solver
-from mjredund.solvers.base import Problem
+from mjredund.task import Problem
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,7 +19,8 @@ from mjredund.verify import verify_rollout
 
 def joint_path(arm, method: str) -> tuple[np.ndarray, str]:
     """The method's references on the seed task."""
-    from mjredund.solvers import Problem, solve
+    from mjredund.solvers import solve
+    from mjredund.task import Problem
 
     result = solve(method, Problem(arm, clearance="ccp"), None, np.random.default_rng(0))
     if not result.success:

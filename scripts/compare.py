@@ -9,18 +9,19 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
+from mjredund.errors import MjRedundError
+from mjredund.files import write_json
+from mjredund.model import DEFAULT_MODEL, load_arm
+from mjredund.results import run_method
+from mjredund.solvers import METHODS
+from mjredund.table import markdown_table, text_table, write_readme_block
+from mjredund.task import CLEARANCE_MODES, Problem
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "src"))
 
-import numpy as np  # noqa: E402
-
-from mjredund.errors import MjRedundError  # noqa: E402
-from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
-from mjredund.results import reference_record, write_json  # noqa: E402
-from mjredund.solvers import CLEARANCE_MODES, METHODS, Problem, get_solver  # noqa: E402
-from mjredund.table import markdown_table, text_table, write_readme_block  # noqa: E402
-
-# Total joint displacement the paper reports (§5), CCP mode only [rad].
+# Total joint displacement the paper reports (its §5), CCP mode only [rad].
 PAPER_TOTAL = {"gpm-mxdc": 18.2, "gpm-rpf": 15.06, "ejm": 19.3, "ga": 13.49}
 HEADERS = ["method", "mode", "paper Σ|Δθ|", "ours Σ|Δθ|", "gap", "max pos err mm", "max ori err °",
            "min CCP mm", "min link mm", "median ms/step", "iter/step", "ok"]
@@ -34,8 +35,7 @@ def run(model: str, modes, methods, seed: int, progress=True) -> list[dict]:
         for m in methods:
             if progress:
                 print(f"{m} ({mode})…", file=sys.stderr, flush=True)
-            result = get_solver(m)(problem, None, np.random.default_rng(seed))
-            records.append(reference_record(problem, result, seed))
+            records.append(run_method(problem, m, seed=seed)[0])
     return records
 
 

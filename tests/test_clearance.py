@@ -62,5 +62,5 @@ def test_distance_gradients_match_finite_differences(arm):
 
 def test_home_tool_touches_the_contour(arm):
     tool = clearance.link_distances(arm, arm.home)[-1]
-    # θ0 is rounded in the paper: its tip is about 0.9 mm inside the contour (SPEC §1).
+    # θ0 is rounded in the paper: its tip is about 0.9 mm inside the contour.
     assert -1.5e-3 < tool < 0

@@ -20,7 +20,7 @@ from mjredund.model import load_arm
 from mjredund.task import pose_error, references
 
 ROOT = Path(__file__).resolve().parents[1]
-SPEC_KEYS = {"method", "model", "clearance_mode", "params", "seed", "joint_references", "total_joint_displacement",
+RECORD_KEYS = {"method", "model", "clearance_mode", "params", "seed", "joint_references", "total_joint_displacement",
              "max_position_error", "max_orientation_error", "min_ccp_clearance", "min_link_clearance",
              "solve_time", "step_times", "success", "message"}
 
@@ -32,7 +32,7 @@ def _run(capsys, *argv):
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--method", "nope"], "run.py: error: Unknown method 'nope'; valid: gpm-mxdc, gpm-rpf, ejm, ga, optimal, all"),
+    (["--method", "nope"], "run.py: error: unknown method 'nope'; valid: gpm-mxdc, gpm-rpf, ejm, ga, optimal, all"),
     (["--method", "ga", "--model", "missing.xml"], "run.py: error: model file not found: missing.xml"),
     (["--method", "ga", "--render", "--no-sim"], "run.py: error: --render shows the simulated motion; drop --no-sim"),
     (["--method", "ga", "--step-time", "0"],
@@ -88,7 +88,7 @@ def test_json_figures_equal_an_independent_recomputation(capsys, tmp_path, mode)
     code, out, _ = _run(capsys, "--method", "ga", "--no-sim", "--clearance", mode, "--json", str(path), "--quiet")
     assert code == 0, out
     rec = json.loads(path.read_text())
-    assert SPEC_KEYS <= rec.keys()
+    assert RECORD_KEYS <= rec.keys()
     assert rec["method"] == "ga" and rec["clearance_mode"] == mode and rec["seed"] == 0 and rec["success"]
     arm = load_arm()
     q = np.array(rec["joint_references"])
@@ -171,8 +171,9 @@ def test_param_overrides_reach_the_solver_and_the_record(capsys, tmp_path):
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--method", "ga", "--param", "foo=1"], "run.py: error: unknown parameter 'foo' for ga; valid: population, "),
-    (["--method", "ga", "--param", "population=-3"], "run.py: error: `population` must be an integer ≥ 2, it is -3"),
+    (["--method", "ga", "--param", "foo=1"], "run.py: error: ga: unknown parameter 'foo'; valid: population, "),
+    (["--method", "ga", "--param", "population=-3"],
+     "run.py: error: ga: `population` must be an integer in [2, 10000], it is -3"),
     (["--method", "all", "--param", "elite=2"], "run.py: error: --param applies to one method; name it with --method"),
     (["--method", "ga", "--param", "elite"], "run.py: error: --param takes NAME=VALUE, not 'elite'"),
 ])

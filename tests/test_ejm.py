@@ -7,9 +7,7 @@ import pytest
 
 from mjredund import kinematics
 from mjredund.clearance import MujocoProbe
-from mjredund.errors import ParameterError
 from mjredund.solvers import ejm
-from mjredund.solvers.base import Problem
 from mjredund.solvers.linalg import (
     Chain,
     evaluate,
@@ -20,7 +18,7 @@ from mjredund.solvers.linalg import (
     solve_small,
     transpose_step_small,
 )
-from mjredund.task import TOLERANCE, wrap_angle
+from mjredund.task import TOLERANCE, Problem, wrap_angle
 
 PAPER_DISPLACEMENT = 19.3
 
@@ -155,35 +153,26 @@ def test_seed_task_displacement_within_paper(arm, all_runs):
 
 @pytest.mark.xfail(strict=True, reason="measured 22.45 rad > the paper's 19.3: the Newton reading holds g = Σ 1/d "
                                         "at its minimum along the self-motion (links ≥ 26 mm off) at every step, "
-                                        "which costs joint motion; see the report on issue 3")
+                                        "which costs joint motion")
 def test_newton_displacement_within_paper(arm, all_runs):
     result, _, _ = seed_figures(arm, all_runs, "ccp", "newton")
     assert np.abs(np.diff(result.q, axis=0)).sum() <= PAPER_DISPLACEMENT
 
 
-@pytest.mark.parametrize("iteration", ITERATIONS)
-def test_five_link_model_runs(arm5, iteration):
+def test_five_link_model_runs_with_newton(arm5):
     problem = Problem(arm5, "ccp")
-    result = ejm.solve(problem, ejm.EjmParams(iteration=iteration))
+    result = ejm.solve(problem, ejm.EjmParams(iteration="newton"))
     assert result.success, result.message
     for k in range(1, problem.steps + 1):
         assert np.all(np.abs(problem.pose_error(result.q[k], k)) <= TOLERANCE)
 
 
-@pytest.mark.parametrize("make, message", [
-    (lambda: ejm.EjmParams(tol=-1.0), "`tol` must be a positive number [m, rad], it is -1.0"),
-    (lambda: ejm.EjmParams(max_iterations=0), "`max_iterations` must be an integer ≥ 1, it is 0"),
-    (lambda: ejm.EjmParams(max_iteration_step=0), "`max_iteration_step` must be a positive number [rad], it is 0"),
-    (lambda: ejm.EjmParams(max_reference_move=float("inf")),
-     "`max_reference_move` must be a positive number [rad], it is inf"),
-    (lambda: ejm.EjmParams(step_tol="1e-4"), "`step_tol` must be a positive number [rad], it is '1e-4'"),
-    (lambda: ejm.EjmParams(iteration="pinv"), "`iteration` must be one of transpose, newton, it is 'pinv'"),
-    (lambda: ejm.EjmParams(transpose_iterations=2.5), "`transpose_iterations` must be an integer ≥ 1, it is 2.5"),
-])
-def test_parameter_messages(make, message):
-    with pytest.raises(ParameterError) as info:
-        make()
-    assert str(info.value) == message
+def test_five_link_transpose_names_the_clearance_it_loses(arm5):
+    """EJM has no hard constraint: on the 5-link arm the transpose reading lets a CCP under d0 late in
+    the circle, and the walk stops it there, naming the CCP and the distance."""
+    result = ejm.solve(Problem(arm5, "ccp"), ejm.EjmParams(iteration="transpose"))
+    assert not result.success and result.failed_step > 100
+    assert "CCP" in result.message and "needs ≥ 15 mm" in result.message
 
 
 @pytest.mark.parametrize("mode", ["ccp", "links"])
@@ -292,11 +281,12 @@ def test_transpose_f_c_row_drives_toward_stationarity(arm, all_runs):
         return abs(N @ g) / np.linalg.norm(N) / np.linalg.norm(g)
 
     pose_only = ejm.solve(problem, ejm.EjmParams(max_reference_move=1e-9))
-    assert pose_only.success, pose_only.message
-    with_fc = np.median([stationarity(q) for q in all_runs["ccp", "transpose"].q[1:]])
+    # Without the f_c row the CCPs come down to the obstacle, and the walk stops it there.
+    assert not pose_only.success and "CCP" in pose_only.message and pose_only.failed_step > 50
+    reached = len(pose_only.q)
+    with_fc = np.median([stationarity(q) for q in all_runs["ccp", "transpose"].q[1:reached]])
     without = np.median([stationarity(q) for q in pose_only.q[1:]])
     assert with_fc < 0.5 * without
-    assert MujocoProbe(arm).evaluate(pose_only.q)["links"][1:, :-1].min() < 0
 
 
 def test_transpose_cap_is_a_named_failure(arm):

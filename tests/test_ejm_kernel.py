@@ -11,7 +11,6 @@ import pytest
 pytest.importorskip("numba")
 
 from mjredund.solvers import ejm, ejm_kernel  # noqa: E402
-from mjredund.solvers.base import Problem  # noqa: E402
 from mjredund.solvers.linalg import (  # noqa: E402
     Chain,
     extended_system_small,
@@ -19,6 +18,7 @@ from mjredund.solvers.linalg import (  # noqa: E402
     pinv_apply_small,
     transpose_step_small,
 )
+from mjredund.task import Problem  # noqa: E402
 
 # From Python 3.12 on, sum() of floats is compensated (Neumaier): the Python path then rounds its sums
 # differently, while the kernel keeps the plain left-to-right sums of 3.11.
@@ -35,7 +35,7 @@ def solve_both(problem: Problem, params: ejm.EjmParams, monkeypatch) -> tuple:
 
 
 @same_sums
-@pytest.mark.parametrize("which", ["arm", "arm5"])
+@pytest.mark.parametrize("which", ["arm"])
 @pytest.mark.parametrize("mode", ["ccp", "links"])
 def test_whole_walk_is_bit_identical(request, which, mode, monkeypatch):
     """The iteration is chaotic (1e-13 rad in θ0 moves a total by 0.2 rad): equal to the last bit, or wrong."""

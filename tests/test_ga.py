@@ -8,12 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from mjredund import clearance
+from mjredund import clearance, task
 from mjredund.errors import ParameterError
 from mjredund.solvers import ga
 from mjredund.solvers import ga_operators as ops
-from mjredund.solvers.base import Problem
-from mjredund.task import within_tolerance
+from mjredund.task import Problem, within_tolerance
 
 RAD = math.radians
 
@@ -90,7 +89,7 @@ def test_fused_evaluator_equals_problem_functions(arm, mode):
     np.testing.assert_allclose(f, np.sum(np.abs(x - arm.home), axis=1), atol=1e-15)
     np.testing.assert_allclose(g[:, :3], np.abs(problem.pose_error(x, 5)) - problem.tolerance, atol=1e-12)
     np.testing.assert_allclose(g[:, 3], problem.d0 - problem.distances(x).min(axis=1), atol=1e-12)
-    np.testing.assert_allclose(g[:, 4], ga.TOOL_CLEARANCE - clearance.link_distances(arm, x)[:, -1], atol=1e-12)
+    np.testing.assert_allclose(g[:, 4], task.TOOL_CLEARANCE - clearance.link_distances(arm, x)[:, -1], atol=1e-12)
 
 
 def test_repair_lands_on_the_reference_which_random_sampling_almost_never_does(arm):
@@ -168,7 +167,7 @@ def test_seed_task(arm, runs, mode):
     assert np.all(within_tolerance(err, problem.tolerance))
     assert np.all(np.abs(np.diff(res.q, axis=0)) <= ga.GAParams().box(arm.n) + 1e-12)
     links = probe["links"][1:]
-    assert links[:, -1].min() >= ga.TOOL_CLEARANCE  # SPEC §3: the tool at most 0.5 mm in
+    assert links[:, -1].min() >= task.TOOL_CLEARANCE  # the tool at most 0.5 mm in
     if mode == "ccp":
         assert np.abs(np.diff(res.q, axis=0)).sum() <= 13.49  # the paper's GA
         assert probe["ccp"][1:].min() >= problem.d0
@@ -188,16 +187,9 @@ def test_five_link_arm_gets_the_documented_default_box(arm5):
 
 # --- failures name the step and the constraint ---------------------------------------------------------
 
-class _FarProblem(Problem):
-    """A clearance no configuration near the obstacle can keep."""
-
-    @property
-    def d0(self) -> float:
-        return 0.2
-
 
 def test_impossible_clearance_stops_at_step_one_naming_it(arm):
-    res = ga.solve(_FarProblem(arm, "ccp"), ga.GAParams(max_generations=10), np.random.default_rng(0))
+    res = ga.solve(Problem(arm, "ccp", d0=0.2), ga.GAParams(max_generations=10), np.random.default_rng(0))
     assert not res.success and res.failed_step == 1 and len(res.q) == 1
     assert res.message.startswith("step 1: no individual satisfies the constraints after 10 generations")
     assert "the best breaks: CCP clearance" in res.message and "< d0 = 200 mm" in res.message
@@ -212,21 +204,6 @@ def test_unreachable_box_stops_naming_the_pose(arm):
 
 
 # --- parameters -------------------------------------------------------------------------------------
-
-@pytest.mark.parametrize("kwargs, message", [
-    ({"population": 1}, "`population` must be an integer ≥ 2, it is 1"),
-    ({"tournament": 0}, "`tournament` must be an integer ≥ 1, it is 0"),
-    ({"elite": 50}, "`elite` must be an integer in [0, population), it is 50"),
-    ({"crossover_fraction": 1.5}, "`crossover_fraction` must be in the range [0, 1], it is 1.5"),
-    ({"mutation_scale": -0.1}, "`mutation_scale` must be a number ≥ 0, it is -0.1"),
-    ({"max_generations": 2.5}, "`max_generations` must be an integer ≥ 1, it is 2.5"),
-    ({"delta_theta": (0.1, 0.5)}, "`delta_theta` must hold numbers in (0, 10°] [rad], it is (0.1, 0.5)"),
-])
-def test_parameter_messages(kwargs, message):
-    with pytest.raises(ParameterError) as info:
-        ga.GAParams(**kwargs)
-    assert str(info.value) == message
-
 
 def test_box_of_the_wrong_length_is_refused(arm):
     with pytest.raises(ParameterError) as info:

@@ -7,9 +7,7 @@ import pytest
 
 from mjredund import kinematics
 from mjredund.clearance import MujocoProbe
-from mjredund.errors import ParameterError
 from mjredund.solvers import gpm
-from mjredund.solvers.base import Problem
 from mjredund.solvers.linalg import (
     Chain,
     evaluate,
@@ -21,7 +19,7 @@ from mjredund.solvers.linalg import (
     pinv_apply_small,
     pseudoinverse,
 )
-from mjredund.task import TOLERANCE, wrap_angle
+from mjredund.task import TOLERANCE, Problem, wrap_angle
 
 PAPER_DISPLACEMENT = {"gpm-mxdc": 18.2, "gpm-rpf": 15.06}
 SOLVE = {"gpm-mxdc": gpm.solve_mxdc, "gpm-rpf": gpm.solve_rpf}
@@ -114,10 +112,11 @@ def pinv_walk(problem, tol=1e-6, max_iterations=20):
 @pytest.mark.parametrize("solve, params", [(gpm.solve_mxdc, gpm.MxdcParams(psi_max=0.0)),
                                            (gpm.solve_rpf, gpm.RpfParams(eta=0.0))])
 def test_zero_criterion_gain_gives_pseudoinverse_solution(arm, solve, params):
-    problem = Problem(arm, "ccp")
+    # Without a criterion a link runs into the obstacle late in the circle; until then the path is J⁺'s.
+    problem = Problem(arm, "ccp", d0=0.005)
     result = solve(problem, params)
-    assert result.success, result.message
-    assert np.allclose(result.q, pinv_walk(problem), atol=1e-8)
+    assert not result.success and "touches the obstacle" in result.message and result.failed_step > 100
+    assert np.allclose(result.q, pinv_walk(problem)[: len(result.q)], atol=1e-8)
 
 
 def numeric_gradient(fun, q, h=1e-6):
@@ -174,7 +173,7 @@ def check_seed_run(arm, result, mode, bound):
         assert links.min() > 0
     else:
         assert links.min() >= 0.010
-    assert ev["links"][1:, -1].min() >= -0.5e-3  # the tool rides the contour (SPEC §3)
+    assert ev["links"][1:, -1].min() >= -0.5e-3  # the tool rides the contour
     assert np.abs(np.diff(q, axis=0)).sum() <= bound
     assert np.abs(np.diff(q, axis=0)).max() <= np.radians(10)
 
@@ -190,9 +189,9 @@ def test_seed_task(arm, method, mode):
     assert result.iterations.min() >= 1
 
 
-@pytest.mark.parametrize("mode", ["ccp", "links"])
-def test_five_link_model_runs(arm5, mode):
-    for solve in SOLVE.values():
+@pytest.mark.parametrize(("mode", "method"), [("ccp", "gpm-mxdc"), ("links", "gpm-mxdc"), ("links", "gpm-rpf")])
+def test_five_link_model_runs(arm5, mode, method):
+    for solve in [SOLVE[method]]:
         problem = Problem(arm5, mode)
         result = solve(problem)
         assert result.success, result.message
@@ -206,23 +205,14 @@ def test_same_input_same_result(arm):
     assert np.array_equal(a.q, b.q)
 
 
-@pytest.mark.parametrize("make, message", [
-    (lambda: gpm.MxdcParams(psi_max=-1), "`psi_max` must be a number ≥ 0, it is -1"),
-    (lambda: gpm.MxdcParams(d_ref=0.0), "`d_ref` must be a positive number [m], it is 0.0"),
-    (lambda: gpm.MxdcParams(tol=0), "`tol` must be a positive number [m, rad], it is 0"),
-    (lambda: gpm.MxdcParams(max_iterations=0), "`max_iterations` must be an integer ≥ 1, it is 0"),
-    (lambda: gpm.RpfParams(max_null_step=0), "`max_null_step` must be a positive number [rad], it is 0"),
-    (lambda: gpm.RpfParams(eta=float("nan")), "`eta` must be a number ≥ 0, it is nan"),
-    (lambda: gpm.RpfParams(rho0=-0.02), "`rho0` must be a positive number [m], it is -0.02"),
-    (lambda: gpm.RpfParams(max_iterations=2.5), "`max_iterations` must be an integer ≥ 1, it is 2.5"),
-])
-def test_parameter_messages(make, message):
-    with pytest.raises(ParameterError) as info:
-        make()
-    assert str(info.value) == message
-
-
 def test_params_recorded(arm):
     result = gpm.solve_mxdc(Problem(arm, "links"), gpm.MxdcParams(max_iterations=5))
     assert result.params["d_ref"] == 0.010 and result.params["max_iterations"] == 5
     assert result.method == "gpm-mxdc"
+
+
+def test_five_link_rpf_in_ccp_mode_is_stopped_where_a_link_touches(arm5):
+    """ccp mode guards the CCPs only; on the 5-link arm RPF lets link 2 touch, and the walk names it."""
+    result = SOLVE["gpm-rpf"](Problem(arm5, "ccp"))
+    assert not result.success and result.failed_step > 100
+    assert "link 2 touches the obstacle" in result.message

@@ -17,7 +17,7 @@ def _mujoco_site(arm, q, site):
     data = mujoco.MjData(arm.model)
     data.qpos[arm.qpos_adr] = q
     mujoco.mj_kinematics(arm.model, data)
-    mujoco.mj_comPos(arm.model, data)  # mj_jacSite is wrong after mj_kinematics alone (MUJOCO.md)
+    mujoco.mj_comPos(arm.model, data)  # mj_jacSite is wrong after mj_kinematics alone
     jacp, jacr = np.zeros((3, arm.model.nv)), np.zeros((3, arm.model.nv))
     mujoco.mj_jacSite(arm.model, data, jacp, jacr, site)
     xmat = data.site_xmat[site]

@@ -1,4 +1,4 @@
-"""The seed model's numbers, and every refusal of a model that breaks SPEC §4, message included."""
+"""The seed model's numbers, and every refusal of a model that breaks the model conventions, message included."""
 
 from __future__ import annotations
 
@@ -53,14 +53,15 @@ def test_task_defaults_when_the_custom_numbers_are_absent():
     assert (arm.contour_step, arm.contour_steps) == (pytest.approx(math.radians(3)), 120)
 
 
+CONVENTIONS = "(models/README.md lists the conventions)"
 REFUSALS = [
-    ('<site name="ee" pos="0.05 0 0"/>', "", "model has no site named 'ee' (SPEC §4)"),
-    ('<geom name="obstacle"', '<geom name="post"', "model has no geom named 'obstacle' (SPEC §4)"),
-    ('<site name="ccp1"', '<site name="cp1"', "model has no site named 'ccp1' (SPEC §4: the configuration "
-     "control points)"),
-    ('<key name="home"', '<key name="start"', "model has no keyframe named 'home' (SPEC §4)"),
+    ('<site name="ee" pos="0.05 0 0"/>', "", "model has no site named 'ee' " + CONVENTIONS),
+    ('<geom name="obstacle"', '<geom name="post"', "model has no geom named 'obstacle' " + CONVENTIONS),
+    ('<site name="ccp1"', '<site name="cp1"', "model has no site named 'ccp1' (the configuration "
+     "control points, models/README.md)"),
+    ('<key name="home"', '<key name="start"', "model has no keyframe named 'home' " + CONVENTIONS),
     ('<position name="joint4" joint="joint4"', '<position name="motor4" joint="joint4"',
-     "model has no actuator named 'joint4' (SPEC §4)"),
+     "model has no actuator named 'joint4' " + CONVENTIONS),
     ('size="0.03 0.1"', 'size="0.03 0.05"', "geom 'obstacle' has half-height 0.05 m; it must be at least 0.1 m"),
     ('<numeric name="contour_steps" data="120"/>', '<numeric name="contour_steps" data="2.5"/>',
      "custom numeric 'contour_steps' must be a whole number ≥ 1, it is 2.5"),

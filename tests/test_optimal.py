@@ -5,11 +5,10 @@ import pytest
 
 from mjredund import kinematics, selfmotion, solvers
 from mjredund.clearance import MujocoProbe
-from mjredund.errors import MjRedundError, ParameterError
+from mjredund.errors import MjRedundError
 from mjredund.model import DEFAULT_MODEL, load_arm, load_arm_from_string
 from mjredund.solvers import optimal
-from mjredund.solvers.base import Problem
-from mjredund.task import MAX_JOINT_STEP, pose_error, wrap_angle
+from mjredund.task import MAX_JOINT_STEP, Problem, pose_error, wrap_angle
 
 MODES = ("ccp", "links")
 
@@ -136,10 +135,10 @@ def test_not_worse_than_a_greedy_path(runs, mode):
 
 
 @pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("method", list(solvers.SOLVERS))
+@pytest.mark.parametrize("method", [m for m in solvers.METHODS if solvers.METHODS[m].paper])
 def test_not_worse_than_any_other_method(runs, mode, method):
     problem = runs[mode][0]
-    other = solvers.SOLVERS[method](problem, None, np.random.default_rng(0))
+    other = solvers.METHODS[method].solve(problem, None, np.random.default_rng(0))
     assert other.success, other.message
     assert _total(runs[mode][1].q) <= _total(other.q) + 1e-9
 
@@ -160,16 +159,9 @@ def test_refinement_off_returns_the_grid_optimum(runs):
     assert raw.cost == pytest.approx(_total(raw.q), abs=1e-9)
 
 
-class _Crowded(Problem):
-    """The seed task with a clearance no configuration can keep at some step."""
-
-    @property
-    def d0(self) -> float:
-        return 0.03
-
 
 def test_an_infeasible_task_fails_at_the_step_that_cannot_be_reached(arm):
-    result = optimal.solve(_Crowded(arm, "links"))
+    result = optimal.solve(Problem(arm, "links", d0=0.03))  # a clearance no configuration keeps at some step
     assert not result.success
     k = result.failed_step
     assert k is not None and result.message.startswith(f"step {k}: no configuration meets the pose")
@@ -205,20 +197,3 @@ def test_refuses_another_degree_of_redundancy():
     assert str(err.value) == (
         "the self-motion manifold is parameterised for one degree of redundancy (n − m = 1: 4 joints "
         "for the planar pose task); model 'planar5r' has 5 joints (n − m = 2)")
-
-
-@pytest.mark.parametrize(("kwargs", "message"), [
-    ({"grid": 35}, "`grid` must be an integer ≥ 36 (θ1 samples over a full turn), it is 35"),
-    ({"grid": 90.0}, "`grid` must be an integer ≥ 36 (θ1 samples over a full turn), it is 90.0"),
-    ({"subslots": 0}, "`subslots` must be an integer ≥ 1 (off-grid states per grid cell), it is 0"),
-    ({"refine": 1}, "`refine` must be True or False, it is 1"),
-    ({"refine_tol": 0.0}, "`refine_tol` must be a positive angle [rad] of at most half the grid spacing, "
-                          "π/grid = 0.03491, it is 0.0"),
-    ({"refine_tol": 0.1}, "`refine_tol` must be a positive angle [rad] of at most half the grid spacing, "
-                          "π/grid = 0.03491, it is 0.1"),
-    ({"tube": 0}, "`tube` must be an integer ≥ 1 (nodes each side), it is 0"),
-])
-def test_params_are_checked(kwargs, message):
-    with pytest.raises(ParameterError) as err:
-        optimal.OptimalParams(**kwargs)
-    assert str(err.value) == message

@@ -11,6 +11,7 @@ import imageio_ffmpeg
 import mujoco
 import numpy as np
 import pytest
+import render_helpers
 from conftest import contour_path
 
 from mjredund import clearance, kinematics, render, task
@@ -39,7 +40,7 @@ def gl() -> None:
 
 @pytest.fixture(scope="module")
 def rollout(arm) -> Rollout:
-    return render.kinematic_rollout(arm, contour_path(arm, STEPS), STEP_TIME, dt=0.001)
+    return render_helpers.kinematic_rollout(arm, contour_path(arm, STEPS), STEP_TIME, dt=0.001)
 
 
 def n_frames(duration: float, fps: float) -> int:
@@ -132,7 +133,7 @@ def test_frame_is_lit_and_obstacle_sits_at_its_projection(gl, arm, rollout):
     # pixel_of reads the same place off the renderer's own camera.
     with mujoco.Renderer(arm.model, size[1], size[0]) as renderer:
         renderer.update_scene(arm.make_data(), "top")
-        np.testing.assert_allclose(render.pixel_of(renderer.scene, centre, size), want, atol=0.5)
+        np.testing.assert_allclose(render_helpers.pixel_of(renderer.scene, centre, size), want, atol=0.5)
 
 
 def test_frame_shows_the_arm_where_kinematics_puts_it(gl, arm, rollout):
@@ -172,7 +173,7 @@ def test_video_has_real_time_frame_count_and_size(gl, arm, rollout, tmp_path):
 
 
 def test_comparison_is_one_grid_as_long_as_the_longest(gl, arm, rollout, tmp_path):
-    short = render.kinematic_rollout(arm, rollout.q_refs[:11], STEP_TIME, dt=0.001)
+    short = render_helpers.kinematic_rollout(arm, rollout.q_refs[:11], STEP_TIME, dt=0.001)
     rollouts = {"a": rollout, "b": short, "c": rollout}
     path = render.render_comparison(arm, rollouts, tmp_path / "sub" / "compare.mp4",
                                     captions={"a": "first", "b": "second"}, fps=20, tile=(320, 240))
@@ -239,8 +240,8 @@ def test_model_without_top_camera_gets_a_fitted_view(gl, arm, rollout):
     with mujoco.Renderer(model, size[1], size[0]) as renderer:
         renderer.update_scene(other.make_data(), camera)
         centre = np.array([*other.obstacle_centre, 0.0])
-        want = render.pixel_of(renderer.scene, centre, size)
-        edge = render.pixel_of(renderer.scene, centre + [other.obstacle_radius, 0, 0], size)
+        want = render_helpers.pixel_of(renderer.scene, centre, size)
+        edge = render_helpers.pixel_of(renderer.scene, centre + [other.obstacle_radius, 0, 0], size)
     radius_px = edge[0] - want[0]
     got, area = grey_blob(image, want, radius_px)
     np.testing.assert_allclose(got, want, atol=2.0)
@@ -250,6 +251,6 @@ def test_model_without_top_camera_gets_a_fitted_view(gl, arm, rollout):
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     with mujoco.Renderer(model, size[1], size[0]) as renderer:
         renderer.update_scene(other.make_data(), camera)
-        corners = [render.pixel_of(renderer.scene, [x, y, 0], size) for x in (lo[0], hi[0])
+        corners = [render_helpers.pixel_of(renderer.scene, [x, y, 0], size) for x in (lo[0], hi[0])
                    for y in (lo[1], hi[1])]
     assert all(0 <= c[0] < size[0] and 0 <= c[1] < size[1] for c in corners)

@@ -11,8 +11,9 @@ from conftest import contour_arc_path
 from mjredund import clearance, task
 from mjredund.errors import ParameterError
 from mjredund.simulate import rollout
-from mjredund.solvers import SOLVERS, Problem
-from mjredund.verify import LINKS_MIN_CLEARANCE, verify_rollout
+from mjredund.solvers import METHODS
+from mjredund.task import EXECUTED_LINKS_CLEARANCE, Problem
+from mjredund.verify import verify_rollout
 
 
 def straight_arm(arm, offsets):
@@ -38,7 +39,7 @@ def test_good_path_passes(arm, good, mode):
     assert v.contacts == 0 and v.contact_steps == 0
     # The executed minimum is MuJoCo's, over every physics step: no larger than at the samples.
     at_samples = clearance.link_distances(arm, q)[:, : arm.n - 1].min()
-    assert LINKS_MIN_CLEARANCE < v.min_link_clearance <= at_samples + 1e-5
+    assert EXECUTED_LINKS_CLEARANCE < v.min_link_clearance <= at_samples + 1e-5
     # The tool rides the contour; between samples its tip cuts the chord by only ~10 µm.
     assert v.min_tool_clearance == pytest.approx(clearance.link_distances(arm, q)[:, -1].min(), abs=5e-5)
     assert v.max_path_position_error < 1e-3 and v.max_path_orientation_error < math.radians(0.2)
@@ -77,7 +78,7 @@ def test_links_mode_needs_its_margin_where_ccp_mode_passes(arm):
     assert verify_rollout(arm, ro, "ccp").ok
     v = verify_rollout(arm, ro, "links")
     assert not v.ok and v.contacts == 0
-    assert 0 < v.min_link_clearance < LINKS_MIN_CLEARANCE
+    assert 0 < v.min_link_clearance < EXECUTED_LINKS_CLEARANCE
     assert v.message.startswith(f"link {v.min_link_clearance_link} clearance ")
     assert "t = 0.000 s (step 0)" in v.message and "required ≥ 9.5 mm (links mode)" in v.message
 
@@ -133,13 +134,13 @@ def test_references_shape_checked(arm, good):
 
 
 @pytest.mark.parametrize("mode", ["ccp", "links"])
-@pytest.mark.parametrize("method", sorted(SOLVERS))
+@pytest.mark.parametrize("method", sorted(m for m in METHODS if METHODS[m].paper))
 def test_every_method_executes_clear_and_on_track(arm, method, mode):
-    """The seed task end to end: each strategy's references, rolled out and verified (issue 4's CI check)."""
-    result = SOLVERS[method](Problem(arm, clearance=mode), None, np.random.default_rng(0))
+    """The seed task end to end: each strategy's references, rolled out and verified."""
+    result = METHODS[method].solve(Problem(arm, clearance=mode), None, np.random.default_rng(0))
     assert result.success, result.message
     v = verify_rollout(arm, rollout(arm, result.q), mode, references=task.references(arm))
     assert v.ok, v.message
     assert v.contacts == 0
-    assert v.min_link_clearance > (0 if mode == "ccp" else LINKS_MIN_CLEARANCE)
+    assert v.min_link_clearance > (0 if mode == "ccp" else EXECUTED_LINKS_CLEARANCE)
     assert v.max_path_position_error < 1e-3 and v.max_path_orientation_error < math.radians(0.2)

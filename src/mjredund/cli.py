@@ -7,7 +7,6 @@ message names the step and the requirement), 2 for bad input.
 from __future__ import annotations
 
 import argparse
-import ast
 import os
 import sys
 import time
@@ -18,8 +17,9 @@ import numpy as np
 
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
-from mjredund.solvers import CLEARANCE_MODES, METHODS, Problem, get_solver, make_params
+from mjredund.solvers import METHODS, get_method
 from mjredund.table import text_table
+from mjredund.task import CLEARANCE_MODES, Problem
 
 DEFAULT_OUT = Path("videos")
 
@@ -72,13 +72,13 @@ def _progress(args: argparse.Namespace, text: str) -> None:
 def _run(args: argparse.Namespace) -> int:
     methods = list(METHODS) if args.method == "all" else [args.method]
     for m in methods:
-        get_solver(m)
+        get_method(m)
     if not np.isfinite(args.step_time) or args.step_time <= 0:
         raise ParameterError(f"--step-time must be a positive number of seconds, it is {args.step_time:g}")
     overrides = _parse_params(args.param)
     if overrides and len(methods) > 1:
         raise ParameterError("--param applies to one method; name it with --method")
-    params = make_params(methods[0], overrides) if overrides else None
+    params = get_method(methods[0]).parse_params(overrides) if overrides else None
     if args.render and args.no_sim:
         raise ParameterError("--render shows the simulated motion; drop --no-sim")
     if args.seed < 0:
@@ -111,7 +111,7 @@ def _run(args: argparse.Namespace) -> int:
             rollouts[m] = ro
     _print_summary(records)
     if args.json:
-        from mjredund.results import write_json
+        from mjredund.files import write_json
 
         path = write_json(args.json, records if args.method == "all" else records[0])
         print(f"wrote {path}")
@@ -143,43 +143,27 @@ def _check_folder(folder: Path, option: str) -> None:
         raise ParameterError(f"{option}: folder '{folder}' is not writable")
 
 
-def _parse_params(items: list[str]) -> dict[str, Any]:
-    """``NAME=VALUE`` pairs; a VALUE is a Python literal (number, tuple, None, True) or else a string."""
-    out: dict[str, Any] = {}
+def _parse_params(items: list[str]) -> dict[str, str]:
+    """``NAME=VALUE`` pairs as text; each VALUE is typed by its field (see mjredund.params.parse_text)."""
+    out: dict[str, str] = {}
     for item in items:
         name, sep, text = item.partition("=")
         if not sep or not name.strip():
             raise ParameterError(f"--param takes NAME=VALUE, not '{item}'")
-        try:
-            value = ast.literal_eval(text.strip())
-        except (ValueError, SyntaxError):
-            value = text.strip()
-        out[name.strip()] = value
+        out[name.strip()] = text
     return out
 
 
 def _solve_one(args: argparse.Namespace, problem: Problem, method: str, params=None) -> tuple[dict[str, Any], Any]:
-    from mjredund.results import reference_record
+    from mjredund.results import run_method
 
-    _progress(args, f"{method}: solving {problem.steps} steps ({problem.clearance} mode)…")
-    rng = np.random.default_rng(args.seed)
+    verb = "solving and simulating" if not args.no_sim else "solving"
+    _progress(args, f"{method}: {verb} {problem.steps} steps ({problem.clearance} mode)…")
     t0 = time.perf_counter()
-    result = get_solver(method)(problem, params, rng)
-    record = reference_record(problem, result, args.seed)
-    _progress(args, f"{method}: solved in {time.perf_counter() - t0:.2f} s: {record['message']}")
-    if args.no_sim:
-        return record, None
-    from mjredund import simulate, verify
-
-    _progress(args, f"{method}: simulating {len(result.q) - 1} steps of {args.step_time:g} s in MuJoCo…")
-    ro = simulate.rollout(problem.arm, result.q, step_time=args.step_time)
-    # A failed method is still simulated over the steps it reached.
-    ver = verify.verify_rollout(problem.arm, ro, problem.clearance, problem.references[: len(result.q)])
-    record["sim"] = ver.to_sim_dict()
-    if record["success"] and not ver.ok:
-        record["success"] = False
-        record["message"] = f"simulation: {ver.message}"
-    return record, ro
+    record, rollout = run_method(problem, method, params, seed=args.seed, simulate=not args.no_sim,
+                                 step_time=args.step_time)
+    _progress(args, f"{method}: done in {time.perf_counter() - t0:.2f} s: {record['message']}")
+    return record, rollout
 
 
 def _optimum(records: list[dict[str, Any]]) -> float | None:

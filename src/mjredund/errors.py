@@ -6,7 +6,7 @@ class MjRedundError(ValueError):
 
 
 class ModelError(MjRedundError):
-    """A model that does not follow the conventions of SPEC §4."""
+    """A model that does not follow the model conventions of models/README.md."""
 
 
 class ParameterError(MjRedundError):

@@ -17,9 +17,9 @@ from matplotlib.patches import Circle
 from mjredund import kinematics, task
 from mjredund.clearance import MujocoProbe
 from mjredund.errors import MjRedundError
+from mjredund.files import write_atomically
 from mjredund.model import Arm
-from mjredund.render import write_atomically
-from mjredund.solvers.base import Problem
+from mjredund.task import Problem
 
 SEQUENCE_SIZE = (800, 600)  # [px] of plot_arm_sequence
 COMPARISON_SIZE = (1200, 800)  # [px] of plot_comparison

@@ -1,4 +1,4 @@
-"""Arm: what an MJCF model following SPEC §4 says, read once and validated."""
+"""Arm: what an MJCF model following the model conventions (models/README.md) says, read once and validated."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "planar4r.xml"
 
 DEFAULT_STEP = math.radians(3.0)
 DEFAULT_STEPS = 120
-HOME_POSITION_TOL = 2e-3  # [m]  SPEC §4
+HOME_POSITION_TOL = 2e-3  # [m]  home tool tip to the contour start, at most
 HOME_ANGLE_TOL = math.radians(2.0)  # [rad]
 MIN_OBSTACLE_HALF_HEIGHT = 0.1  # [m]  keeps MuJoCo's penetration normals in the plane
 _PLANAR_TOL = 1e-9
@@ -51,6 +51,7 @@ class Arm:
     obstacle_centre: np.ndarray  # (2,)
     obstacle_radius: float
     home: np.ndarray  # (n,)
+    joint_ranges: np.ndarray  # (n, 2) [rad]; (−inf, inf) for a joint without limits
     contour_alpha0: float
     contour_phi0: float
     contour_step: float
@@ -103,7 +104,7 @@ def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
 def _require(model: mujoco.MjModel, obj: mujoco.mjtObj, kind: str, name: str) -> int:
     idx = _id(model, obj, name)
     if idx < 0:
-        raise ModelError(f"model has no {kind} named '{name}' (SPEC §4)")
+        raise ModelError(f"model has no {kind} named '{name}' (models/README.md lists the conventions)")
     return idx
 
 
@@ -124,7 +125,7 @@ def _read_chain(model: mujoco.MjModel) -> int:
     while _id(model, mujoco.mjtObj.mjOBJ_JOINT, f"joint{n + 1}") >= 0:
         n += 1
     if n < 2:
-        raise ModelError("model has no hinge joints 'joint1', 'joint2', ... (SPEC §4 needs at least 2)")
+        raise ModelError("model has no hinge joints 'joint1', 'joint2', ... (models/README.md: at least 2)")
     return n
 
 
@@ -207,7 +208,7 @@ def _read_arm(model: mujoco.MjModel, path: str) -> Arm:
         ccp_links.append(body_ids.index(bid))
         ccp_off.append(model.site_pos[sid][0])
     if not ccp_ids:
-        raise ModelError("model has no site named 'ccp1' (SPEC §4: the configuration control points)")
+        raise ModelError("model has no site named 'ccp1' (the configuration control points, models/README.md)")
 
     og = _require(model, obj.mjOBJ_GEOM, "geom", "obstacle")
     if model.geom_type[og] != mujoco.mjtGeom.mjGEOM_CYLINDER:
@@ -227,6 +228,13 @@ def _read_arm(model: mujoco.MjModel, path: str) -> Arm:
     home = model.key_qpos[key][qadr].copy()
     if not np.allclose(model.key_ctrl[key][act_ids], home, atol=1e-9):
         raise ModelError("keyframe 'home' must have ctrl equal to qpos")
+    ranges = np.where(model.jnt_limited[joint_ids, None].astype(bool), model.jnt_range[joint_ids],
+                      np.array([-np.inf, np.inf]))
+    outside = (home < ranges[:, 0]) | (home > ranges[:, 1])
+    if outside.any():
+        j = int(np.argmax(outside))
+        raise ModelError(f"keyframe 'home' puts joint{j + 1} at {home[j]:.4g} rad, outside its range "
+                         f"[{ranges[j, 0]:.4g}, {ranges[j, 1]:.4g}]")
 
     def numeric(name: str) -> float | None:
         nid = _id(model, obj.mjOBJ_NUMERIC, name)
@@ -277,7 +285,7 @@ def _read_arm(model: mujoco.MjModel, path: str) -> Arm:
         actuator_ids=np.array(act_ids), body_ids=np.array(body_ids), link_geom_ids=np.array(geom_ids),
         capsule_start=cap_start, capsule_end=cap_end, capsule_radius=cap_rad, ee_site_id=ee,
         ccp_site_ids=np.array(ccp_ids), ccp_links=np.array(ccp_links), ccp_offsets=np.array(ccp_off),
-        obstacle_geom_id=og, obstacle_centre=centre, obstacle_radius=radius, home=home,
+        obstacle_geom_id=og, obstacle_centre=centre, obstacle_radius=radius, home=home, joint_ranges=ranges,
         contour_alpha0=alpha0, contour_phi0=phi0, contour_step=step, contour_steps=steps,
     )
 

@@ -12,10 +12,9 @@ import contextlib
 import copy
 import math
 import os
-import secrets
 import time
 import warnings
-from collections.abc import Callable, Generator, Mapping
+from collections.abc import Generator, Mapping
 from functools import cache
 from pathlib import Path
 
@@ -25,9 +24,10 @@ import mujoco
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from mjredund import kinematics, simulate, task
+from mjredund import kinematics, task
 from mjredund.clearance import MujocoProbe
 from mjredund.errors import MjRedundError
+from mjredund.files import write_atomically
 from mjredund.model import Arm
 from mjredund.simulate import Rollout
 
@@ -182,54 +182,6 @@ def frame_rate(arm: Arm, rollout: Rollout, *, frames: int = 120, size: tuple[int
         return frames / (time.perf_counter() - start)
 
 
-def pixel_of(scene: mujoco.MjvScene, point: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Pixel (column, row) of world ``point`` [m] in the last ``update_scene`` of ``scene``.
-
-    Mono rendering uses the mean of the scene's two (stereo) cameras.
-    """
-    width, height = size
-    cams = [scene.camera[0], scene.camera[1]]
-    pos = np.mean([c.pos for c in cams], axis=0)
-    forward = np.mean([c.forward for c in cams], axis=0)
-    up = np.mean([c.up for c in cams], axis=0)
-    right = np.cross(forward, up)
-    cam = cams[0]
-    rel = np.asarray(point, dtype=float) - pos
-    x, y, depth = rel @ right, rel @ up, rel @ forward
-    if not cam.orthographic:  # perspective: project onto the near plane
-        x, y = x * cam.frustum_near / depth, y * cam.frustum_near / depth
-    half_h = 0.5 * (cam.frustum_top - cam.frustum_bottom)
-    centre_y = 0.5 * (cam.frustum_top + cam.frustum_bottom)
-    half_w = half_h * width / height
-    col = 0.5 * width * (1 + (x - cam.frustum_center) / half_w)
-    row = 0.5 * height * (1 - (y - centre_y) / half_h)
-    return np.array([col, row])
-
-
-def kinematic_rollout(arm: Arm, q_refs: np.ndarray, step_time: float, dt: float = 0.01) -> Rollout:
-    """A Rollout without physics: the reference path that the servos track (``simulate.reference_path``,
-    through ``q_refs[k]`` at k · step_time), sampled every ``dt`` [s]. For ``--no-sim --render``;
-    contacts count the link–obstacle pairs that overlap.
-    """
-    q_refs = np.asarray(q_refs, dtype=float)
-    if q_refs.ndim != 2 or q_refs.shape[1] != arm.n or len(q_refs) < 1:
-        raise MjRedundError(f"q_refs must have shape (K + 1, {arm.n}), not {q_refs.shape}")
-    if not (step_time > 0 and dt > 0):
-        raise MjRedundError(f"step_time and dt must be positive, not {step_time} and {dt}")
-    k_end = len(q_refs) - 1
-    time = np.arange(int(round(k_end * step_time / dt)) + 1) * dt
-    qpos = simulate.reference_path(q_refs, step_time, time) if k_end else np.repeat(q_refs, len(time), 0)
-    probe = MujocoProbe(arm)
-    pose = np.empty((len(time), 3))
-    dist = np.empty((len(time), arm.n))
-    for i, q in enumerate(qpos):
-        probe.set(q)
-        pose[i] = probe.tool_pose()
-        dist[i] = probe.link_distances()
-    return Rollout(q_refs=q_refs, step_time=float(step_time), time=time, qpos=qpos, ctrl=qpos.copy(),
-                   tool_pose=pose, link_distances=dist, contacts=(dist < 0).astype(int), wall_time=0.0)
-
-
 class _Tile:
     """One rollout drawn on a shared renderer: its state at time t, its markers and its text."""
 
@@ -245,7 +197,7 @@ class _Tile:
         self.k_end = len(rollout.q_refs) - 1
         steps = np.sum(np.abs(np.diff(rollout.q_refs, axis=0)), axis=1)
         self.displacement = np.concatenate([[0.0], np.cumsum(steps)])  # [rad] up to reference k
-        # Links 1..n-1: the tool touches the contour by design (SPEC §3).
+        # Links 1..n-1: the tool touches the contour by design.
         guarded = rollout.link_distances[:, :-1]
         self.clear_link = np.argmin(guarded, axis=1)
         self.clearance = guarded[np.arange(len(guarded)), self.clear_link]
@@ -462,26 +414,3 @@ def _write_video(tmp: Path, frames: Generator[np.ndarray, None, None], fps: floa
     # closing() ends the frame generator, and with it the renderer's GL context, also on failure.
     with contextlib.closing(frames) as it:
         mediapy.write_video(tmp, it, fps=fps, qp=VIDEO_QP)
-
-
-def write_atomically(path: Path, write: Callable[[Path], None]) -> None:
-    """Write through a temporary file in the target folder, then rename: a failure leaves nothing.
-
-    The temporary name keeps the suffix, which ffmpeg and matplotlib read as the format.
-    """
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{path.suffix}")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write(tmp)
-        os.replace(tmp, path)
-    except OSError as exc:
-        _discard(tmp)
-        raise MjRedundError(f"cannot write {path}: {exc.strerror or exc}") from None
-    except BaseException:
-        _discard(tmp)
-        raise
-
-
-def _discard(tmp: Path) -> None:
-    with contextlib.suppress(OSError):  # e.g. the folder itself could not be made
-        tmp.unlink(missing_ok=True)

@@ -1,42 +1,47 @@
-"""The result record of SPEC §5: figures recomputed by MuJoCo from the joint trajectory, never the solver's."""
+"""The result record of a run: figures recomputed by MuJoCo from the joint trajectory, never the solver's.
+
+The record's keys, units and meaning are documented in docs/result-record.md.
+"""
 
 from __future__ import annotations
 
-import json
-import math
-import os
-import tempfile
+import hashlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mjredund.clearance import MujocoProbe
-from mjredund.solvers.base import TOOL_CLEARANCE, Problem, Result
-from mjredund.task import MAX_JOINT_STEP, pose_error
-
-# mj_geomDistance and the closed form agree to ~1e-11; a solver that keeps exactly d0 must pass.
-_CLEARANCE_SLACK = 1e-9  # [m]
+from mjredund.solvers.base import Result
+from mjredund.task import Problem, pose_error, total_joint_displacement
 
 
-def total_joint_displacement(q: np.ndarray) -> float:
-    """Σ_k Σ_i |θ_i(k) − θ_i(k−1)| [rad] (eq. 22 summed over the path)."""
-    return float(np.abs(np.diff(q, axis=0)).sum())
+def model_sha256(arm) -> str | None:
+    """sha256 of the model file's bytes, or None for a model loaded from text."""
+    path = Path(arm.path)
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 
 def reference_record(problem: Problem, result: Result, seed: int | None) -> dict[str, Any]:
-    """The SPEC §5 keys for one method's references, each figure recomputed with MuJoCo."""
+    """The record of one method's references, each figure recomputed with MuJoCo.
+
+    ``success`` is the solver's own verdict only when it failed; otherwise it is the task's check
+    (:meth:`~mjredund.task.Problem.first_violation`) of the references it returned.
+    """
     arm = problem.arm
     q = np.asarray(result.q, dtype=float)
     figures = MujocoProbe(arm).evaluate(q)
-    err = pose_error(figures["pose"], problem.references[: len(q)])
-    later = err[1:]
+    later = pose_error(figures["pose"], problem.references[: len(q)])[1:]
     link = figures["links"][:, :-1]
     tool = figures["links"][1:, -1]
+    step_times = np.asarray(result.step_times, dtype=float)
+    iterations = np.asarray(result.iterations)
     record: dict[str, Any] = {
         "method": result.method,
         "model": str(arm.path),
+        "model_sha256": model_sha256(arm),
         "clearance_mode": problem.clearance,
+        "d0": problem.d0,
         "params": result.params,
         "seed": seed,
         "joint_references": q.tolist(),
@@ -49,53 +54,51 @@ def reference_record(problem: Problem, result: Result, seed: int | None) -> dict
         "min_link_clearance_step": int(np.unravel_index(np.argmin(link), link.shape)[0]),
         "min_tool_clearance": float(tool.min()) if len(tool) else float(figures["links"][0, -1]),
         "solve_time": result.solve_time,
-        "step_times": np.asarray(result.step_times).tolist(),
-        "iterations": np.asarray(result.iterations).tolist(),
+        "step_times": step_times.tolist(),
+        "step_time_median": float(np.median(step_times)) if len(step_times) else None,
+        "step_time_p95": float(np.percentile(step_times, 95)) if len(step_times) else None,
+        "iterations": iterations.tolist(),
+        "iterations_median": float(np.median(iterations)) if len(iterations) else None,
     }
-    failure = result.message if not result.success else _broken_requirement(problem, q, err, link, tool)
-    record["success"] = failure is None
-    record["message"] = "ok" if failure is None else failure
+    if result.success:
+        broken = problem.first_violation(q)
+        record["success"] = broken is None
+        record["message"] = "ok" if broken is None else broken.message
+        record["failed_step"] = None if broken is None else broken.step
+    else:
+        record["success"] = False
+        record["message"] = result.message
+        record["failed_step"] = result.failed_step
     return record
 
 
-def _broken_requirement(problem: Problem, q, err, link, tool) -> str | None:
-    """The first requirement the references break, named with its step, or None."""
-    if len(q) != problem.steps + 1:
-        return f"only {len(q) - 1} of {problem.steps} steps were solved"
-    over = np.abs(err[1:]) > problem.tolerance
-    if over.any():
-        k = int(np.argmax(over.any(axis=1))) + 1
-        e = err[k]
-        return (f"step {k}: pose error ({e[0] * 1e3:.3f} mm, {e[1] * 1e3:.3f} mm, "
-                f"{math.degrees(e[2]):.3f}°) exceeds ε_d")
-    jumps = np.abs(np.diff(q, axis=0)).max(axis=1)
-    if (jumps > MAX_JOINT_STEP).any():
-        k = int(np.argmax(jumps > MAX_JOINT_STEP)) + 1
-        return f"step {k}: a joint jumps {math.degrees(jumps[k - 1]):.1f}° (at most 10° between references)"
-    need = 0.0 if problem.clearance == "ccp" else problem.d0
-    bad = link < need - _CLEARANCE_SLACK if need > 0 else link <= 0
-    if bad.any():
-        k, i = (int(v) for v in np.argwhere(bad)[0])
-        return (f"step {k}: link {i + 1} is {link[k, i] * 1e3:.2f} mm from the obstacle "
-                f"(MuJoCo), {'needs > 0' if need == 0 else f'needs ≥ {need * 1e3:g} mm'}")
-    if (tool < TOOL_CLEARANCE).any():
-        k = int(np.argmax(tool < TOOL_CLEARANCE)) + 1
-        return (f"step {k}: the tool is {-tool[k - 1] * 1e3:.2f} mm inside the obstacle "
-                f"(at most {-TOOL_CLEARANCE * 1e3:g} mm)")
-    return None
+def run_method(problem: Problem, method: str, params=None, seed: int = 0, simulate: bool = False,
+               step_time: float | None = None) -> tuple[dict[str, Any], Any]:
+    """Solve ``problem`` with ``method``, record it, and (``simulate``) roll it out and verify it.
 
+    Returns the record and the rollout (None without simulation). A method that fails part-way is
+    still simulated over the steps it reached; a simulation that breaks the executed-motion requirement
+    turns the record's verdict into a failure whose message starts with ``simulation:``.
+    """
+    from mjredund.solvers import get_method
 
-def write_json(path: str | Path, payload: Any) -> Path:
-    """Write ``payload`` as JSON through a temporary file and a rename: never a half-written file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(payload, fh, indent=1)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    entry = get_method(method)
+    rng = np.random.default_rng(seed) if entry.stochastic else None
+    result = entry.solve(problem, params, rng)
+    record = reference_record(problem, result, seed if entry.stochastic else None)
+    if not simulate:
+        return record, None
+    from mjredund import simulate as sim
+    from mjredund import verify
+
+    step_time = sim.DEFAULT_STEP_TIME if step_time is None else step_time
+    rollout = sim.rollout(problem.arm, result.q, step_time=step_time)
+    ver = verify.verify_rollout(problem.arm, rollout, problem.clearance, problem.references[: len(result.q)])
+    record["step_time"] = step_time
+    record["interpolation"] = sim.INTERPOLATION
+    record["sim"] = ver.to_sim_dict()
+    if record["success"] and not ver.ok:
+        record["success"] = False
+        record["message"] = f"simulation: {ver.message}"
+        record["failed_step"] = ver.failed_step
+    return record, rollout

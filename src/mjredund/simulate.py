@@ -35,6 +35,8 @@ from mjredund.errors import MjRedundError, ParameterError
 from mjredund.model import Arm
 
 DEFAULT_STEP_TIME = 0.05  # [s] per reference step: one 120-step circle takes 6 s
+# The name of the reference-path scheme above, recorded with every simulated run.
+INTERPOLATION = "quintic-hermite-catmull-rom"
 
 
 @dataclass(frozen=True, eq=False)

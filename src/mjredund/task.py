@@ -1,24 +1,51 @@
-"""The contour task: the references of eq. 25 (SPEC §1), the tolerance ε_d and the pose error."""
+"""The task contract: the contour references (eq. 25), ε_d, the clearance modes, and the one check of a path.
+
+Every threshold of the task is defined here once; the solvers' walk, the result record and the
+verifier all call :meth:`Problem.first_violation`, so a requirement has one wording wherever it fails.
+The requirement of a reference path (docs/task.md):
+
+- it starts at the model's home pose and has one configuration per reference, k = 0 … K;
+- every reference k ≥ 1 is within ε_d of x_d(k) (eq. 25);
+- no joint moves more than MAX_JOINT_STEP between consecutive references, nor leaves its range;
+- ``ccp`` mode (the paper): every CCP keeps ``d0`` (15 mm) from the obstacle surface and links
+  1 … n−1 never touch it; ``links`` mode: links 1 … n−1 keep ``d0`` (10 mm) surface to surface;
+- the tool (link n) rides on the contour by design and may dip at most ``-TOOL_CLEARANCE`` into it.
+"""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from mjredund import clearance, kinematics
+from mjredund.errors import ParameterError
 from mjredund.model import Arm
 
-# ε_d: |x − x_d|, |y − y_d| [m] and |φ − φ_d| [rad] at every step k ≥ 1 (paper §5).
+# ε_d: |x − x_d|, |y − y_d| [m] and |φ − φ_d| [rad] at every step k ≥ 1 (the paper's §5).
 TOLERANCE = np.array([1e-3, 1e-3, math.radians(0.1)])
-# ccp: avoidance acts on the configuration control points (the paper); links: on the whole link
-# geometry (SPEC §3).
+# ccp: avoidance acts on the configuration control points (the paper); links: on the whole link geometry.
 CLEARANCE_MODES = ("ccp", "links")
-# Largest joint move between consecutive references: a reference path is a motion (SPEC §1).
+# The clearance each mode guards [m]: the paper's d0 from a CCP to the obstacle surface; 10 mm link
+# surface to obstacle surface (the paper's 15 mm from the link axis, less the 5 mm capsule radius).
+DEFAULT_D0 = {"ccp": 0.015, "links": 0.010}
+# Largest joint move between consecutive references: a reference path is a motion, not a list of poses.
 MAX_JOINT_STEP = math.radians(10.0)
+# The tool rides on the contour; its capsule may dip this far into the obstacle [m].
+TOOL_CLEARANCE = -0.5e-3
+# mj_geomDistance and the closed form agree to ~1e-11 [m]: a path that keeps exactly d0 passes.
+CLEARANCE_SLACK = 1e-9
+
+# The executed motion (verify.py): links mode keeps this everywhere [m], 0.5 mm less than d0 at the
+# references for interpolation and tracking between them; the tool follows its reference path within these.
+EXECUTED_LINKS_CLEARANCE = 9.5e-3
+PATH_POSITION_TOL = 1e-3  # [m]
+PATH_ORIENTATION_TOL = math.radians(0.2)  # [rad]
 
 
 def references(arm: Arm) -> np.ndarray:
-    """Reference poses ``(x_d, y_d, φ_d)`` for k = 0 … n_g, ``(n_g + 1, 3)``."""
+    """Reference poses ``(x_d, y_d, φ_d)`` for k = 0 … n_g (eq. 25), ``(n_g + 1, 3)``."""
     k = np.arange(arm.contour_steps + 1)
     alpha = arm.contour_alpha0 + k * arm.contour_step
     return np.stack(
@@ -46,3 +73,153 @@ def pose_error(pose: np.ndarray, ref: np.ndarray) -> np.ndarray:
 def within_tolerance(err: np.ndarray, tol: np.ndarray = TOLERANCE) -> np.ndarray:
     """Whether each pose error ``(..., 3)`` is inside ε_d on all three components."""
     return np.all(np.abs(err) <= tol, axis=-1)
+
+
+def total_joint_displacement(q: np.ndarray) -> float:
+    """Σ_k Σ_i |θ_i(k) − θ_i(k−1)| [rad] of a path ``(K + 1, n)`` (eq. 22 summed over the path)."""
+    return float(np.abs(np.diff(np.asarray(q, dtype=float), axis=0)).sum())
+
+
+@dataclass(frozen=True)
+class Violation:
+    """The first broken requirement of a path: its step, its kind and one sentence naming both."""
+
+    step: int
+    kind: str  # "incomplete", "pose", "jump", "range", "clearance", "tool"
+    message: str
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """One contour task on one arm in one clearance mode.
+
+    ``d0`` [m]: the clearance the mode guards (CCP to obstacle surface in ccp mode, link surface to
+    obstacle surface in links mode); None means DEFAULT_D0 of the mode. ``references`` ``(K + 1, 3)``:
+    default eq. 25 from the model. ``tolerance``: ε_d ``(3,)`` [m, m, rad].
+    """
+
+    arm: Arm
+    clearance: str = "ccp"
+    d0: float | None = None
+    references: np.ndarray = field(default=None)
+    tolerance: np.ndarray = field(default_factory=lambda: TOLERANCE.copy())
+
+    def __post_init__(self):
+        if self.clearance not in CLEARANCE_MODES:
+            raise ParameterError(f"clearance mode must be one of {', '.join(CLEARANCE_MODES)}, "
+                                 f"not '{self.clearance}'")
+        if self.d0 is None:
+            object.__setattr__(self, "d0", DEFAULT_D0[self.clearance])
+        elif not (isinstance(self.d0, int | float) and not isinstance(self.d0, bool)
+                  and math.isfinite(self.d0) and self.d0 > 0):
+            raise ParameterError(f"`d0` must be a positive length [m], it is {self.d0!r}")
+        if self.references is None:
+            object.__setattr__(self, "references", references(self.arm))
+
+    @property
+    def steps(self) -> int:
+        return len(self.references) - 1
+
+    def distances(self, q: np.ndarray) -> np.ndarray:
+        """The guarded distances ``(..., g)`` [m]: CCPs (ccp mode) or links 1..n−1 (links mode)."""
+        if self.clearance == "ccp":
+            return clearance.ccp_distances(self.arm, q)
+        return clearance.link_distances(self.arm, q)[..., :-1]
+
+    def distance_gradient(self, q: np.ndarray) -> np.ndarray:
+        """∂distances/∂q, ``(..., g, n)``."""
+        if self.clearance == "ccp":
+            return clearance.ccp_distance_gradient(self.arm, q)
+        return clearance.link_distance_gradient(self.arm, q)[..., :-1, :]
+
+    def clearance_margin(self, q: np.ndarray) -> np.ndarray:
+        """How far configurations ``q (..., n)`` are inside the mode's clearance requirement [m]
+        (≥ 0: met), ``(...)``; the tool is not included (its clearance depends on the pose alone)."""
+        links = clearance.link_distances(self.arm, q)[..., :-1]
+        if self.clearance == "links":
+            return links.min(axis=-1) - self.d0
+        # ccp: CCPs ≥ d0 and links not touching; a touching link (≤ 0) counts as far out as it is in.
+        ccp = clearance.ccp_distances(self.arm, q).min(axis=-1) - self.d0
+        return np.minimum(ccp, links.min(axis=-1))
+
+    def pose_error(self, q: np.ndarray, k: int) -> np.ndarray:
+        """Tool pose error at configuration(s) ``q`` against reference ``k``, ``(..., 3)``."""
+        return pose_error(kinematics.tool_pose(self.arm, q), self.references[k])
+
+    def first_violation(self, q_refs: np.ndarray, first_step: int = 1, partial: bool = False) -> Violation | None:
+        """The earliest requirement that the path ``q_refs`` breaks, or None.
+
+        ``q_refs`` ``(k + 1, n)`` holds references ``first_step − 1 … first_step − 1 + k``. Unless
+        ``partial``, it must be the whole path, k = 0 … K: a shorter one is reported as incomplete. Within
+        a step the order is: pose, jump, joint range, clearance, tool.
+        """
+        q = np.asarray(q_refs, dtype=float)
+        arm = self.arm
+        if q.ndim != 2 or q.shape[1] != arm.n:
+            raise ParameterError(f"a path must have shape (K + 1, {arm.n}), it has {q.shape}")
+        ks = np.arange(first_step, first_step + len(q) - 1)
+        later = q[1:]
+        found: list[Violation] = []
+        if len(later):
+            err = pose_error(kinematics.tool_pose(arm, later), self.references[ks])
+            over = np.any(np.abs(err) > self.tolerance, axis=1)
+            if over.any():
+                i = int(np.argmax(over))
+                e = err[i]
+                found.append(Violation(int(ks[i]), "pose",
+                                       f"step {ks[i]}: pose error ({e[0] * 1e3:.3f} mm, {e[1] * 1e3:.3f} mm, "
+                                       f"{math.degrees(e[2]):.3f}°) exceeds ε_d"))
+            jump = np.abs(np.diff(q, axis=0)).max(axis=1)
+            if (jump > MAX_JOINT_STEP).any():
+                i = int(np.argmax(jump > MAX_JOINT_STEP))
+                found.append(Violation(int(ks[i]), "jump",
+                                       f"step {ks[i]}: a joint jumps {math.degrees(jump[i]):.1f}° "
+                                       f"(at most {math.degrees(MAX_JOINT_STEP):g}° between references)"))
+            found += self._range_violation(later, ks)
+            found += self._clearance_violation(later, ks)
+        if not partial and first_step + len(q) - 2 != self.steps:
+            found.append(Violation(len(q), "incomplete", f"only {len(q) - 1} of {self.steps} steps were solved"))
+        order = {"pose": 0, "jump": 1, "range": 2, "clearance": 3, "tool": 4, "incomplete": 5}
+        return min(found, key=lambda v: (v.step, order[v.kind])) if found else None
+
+    def _range_violation(self, q: np.ndarray, ks: np.ndarray) -> list[Violation]:
+        low, high = self.arm.joint_ranges[:, 0], self.arm.joint_ranges[:, 1]
+        out = (q < low) | (q > high)
+        if not out.any():
+            return []
+        i, j = (int(v) for v in np.argwhere(out)[0])
+        return [Violation(int(ks[i]), "range",
+                          f"step {ks[i]}: joint {j + 1} leaves its range [{low[j]:.4g}, {high[j]:.4g}] rad "
+                          f"({q[i, j]:.4g} rad)")]
+
+    def _clearance_violation(self, q: np.ndarray, ks: np.ndarray) -> list[Violation]:
+        arm = self.arm
+        d = clearance.link_distances(arm, q)
+        links, tool = d[:, :-1], d[:, -1]
+        found = []
+        if self.clearance == "ccp":
+            ccp = clearance.ccp_distances(arm, q)
+            bad_ccp = ccp < self.d0 - CLEARANCE_SLACK
+            bad_link = links <= 0.0
+        else:
+            ccp = None
+            bad_ccp = np.zeros((len(q), 0), dtype=bool)
+            bad_link = links < self.d0 - CLEARANCE_SLACK
+        for bad, what in ((bad_ccp, "ccp"), (bad_link, "link")):
+            if bad.any():
+                i, j = (int(v) for v in np.argwhere(bad)[0])
+                if what == "ccp":
+                    text = (f"step {ks[i]}: CCP {j + 1} is {ccp[i, j] * 1e3:.2f} mm from the obstacle, "
+                            f"needs ≥ {self.d0 * 1e3:g} mm")
+                elif self.clearance == "ccp":
+                    text = f"step {ks[i]}: link {j + 1} touches the obstacle ({links[i, j] * 1e3:.2f} mm)"
+                else:
+                    text = (f"step {ks[i]}: link {j + 1} is {links[i, j] * 1e3:.2f} mm from the obstacle, "
+                            f"needs ≥ {self.d0 * 1e3:g} mm")
+                found.append(Violation(int(ks[i]), "clearance", text))
+        if (tool < TOOL_CLEARANCE).any():
+            i = int(np.argmax(tool < TOOL_CLEARANCE))
+            found.append(Violation(int(ks[i]), "tool",
+                                   f"step {ks[i]}: the tool is {-tool[i] * 1e3:.2f} mm inside the obstacle "
+                                   f"(at most {-TOOL_CLEARANCE * 1e3:g} mm)"))
+        return found

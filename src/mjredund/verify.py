@@ -30,11 +30,7 @@ import numpy as np
 from mjredund import kinematics, simulate, task
 from mjredund.errors import ParameterError
 from mjredund.model import Arm
-from mjredund.task import CLEARANCE_MODES
-
-LINKS_MIN_CLEARANCE = 9.5e-3  # [m] links mode, whole executed motion
-PATH_POSITION_TOL = 1e-3  # [m] executed tool vs reference path
-PATH_ORIENTATION_TOL = math.radians(0.2)  # [rad]
+from mjredund.task import CLEARANCE_MODES, EXECUTED_LINKS_CLEARANCE, PATH_ORIENTATION_TOL, PATH_POSITION_TOL
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,13 +53,14 @@ class Verification:
     realtime_factor: float  # simulated time / wall time of rollout and verification
     ok: bool
     message: str
+    failed_step: int | None  # the reference step whose motion first broke the requirement
     time: np.ndarray  # (K + 1,) [s] the physics samples nearest the reference times
     qpos: np.ndarray  # (K + 1, n) [rad] executed joint angles at those samples
     timestep: float  # [s] physics timestep of the full-rate figures above
     physics_steps: int
 
     def to_sim_dict(self) -> dict:
-        """The SPEC §5 ``sim`` object; ``time``/``qpos`` at the reference times, the rest full rate."""
+        """The record's ``sim`` object: ``time``/``qpos`` at the reference times, the rest full rate."""
         return {
             "time": self.time.tolist(),
             "qpos": self.qpos.tolist(),
@@ -84,6 +81,7 @@ class Verification:
             "physics_steps": self.physics_steps,
             "ok": self.ok,
             "message": self.message,
+            "failed_step": self.failed_step,
         }
 
 
@@ -134,8 +132,10 @@ def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str,
     path = kinematics.tool_pose(arm, rollout.q_target)
     path_pos, path_ang = _pose_errors(rollout.tool_pose, path)
 
-    message = _first_failure(rollout, clearance_mode, links, link_contacts, path_pos, path_ang)
-    ok = message is None
+    failure = _first_failure(rollout, clearance_mode, links, link_contacts, path_pos, path_ang)
+    ok = failure is None
+    failed_step = None if ok else step_of(rollout, failure[0])
+    message = None if ok else failure[1]
     if ok:
         message = (f"ok: min link clearance {links[i_min, link_min] * 1e3:.2f} mm (link {link_min + 1}, "
                    f"{_where(rollout, int(i_min))}), no contact, path tracking "
@@ -158,6 +158,7 @@ def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str,
         realtime_factor=float(rollout.time[-1] / wall) if wall > 0 else float("inf"),
         ok=ok,
         message=message,
+        failed_step=failed_step,
         time=rollout.time[ref_index].copy(),
         qpos=rollout.qpos[ref_index].copy(),
         timestep=rollout.timestep,
@@ -165,9 +166,9 @@ def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str,
     )
 
 
-def _first_failure(rollout, mode, links, link_contacts, path_pos, path_ang) -> str | None:
-    """The earliest broken requirement as one sentence, or None."""
-    limit = 0.0 if mode == "ccp" else LINKS_MIN_CLEARANCE
+def _first_failure(rollout, mode, links, link_contacts, path_pos, path_ang) -> tuple[int, str] | None:
+    """The earliest broken requirement: its physics sample and one sentence, or None."""
+    limit = 0.0 if mode == "ccp" else EXECUTED_LINKS_CLEARANCE
     too_close = links <= limit if mode == "ccp" else links < limit
     candidates = []
     if np.any(link_contacts):
@@ -179,7 +180,7 @@ def _first_failure(rollout, mode, links, link_contacts, path_pos, path_ang) -> s
     if np.any(too_close):
         i = int(np.argmax(too_close.any(axis=1)))
         link = int(np.argmax(too_close[i]))
-        need = "> 0 mm (ccp mode)" if mode == "ccp" else f"≥ {LINKS_MIN_CLEARANCE * 1e3:g} mm (links mode)"
+        need = "> 0 mm (ccp mode)" if mode == "ccp" else f"≥ {EXECUTED_LINKS_CLEARANCE * 1e3:g} mm (links mode)"
         candidates.append((i, 1, f"link {link + 1} clearance {links[i, link] * 1e3:.2f} mm at "
                                  f"{_where(rollout, i)}; required {need}"))
     off = (path_pos > PATH_POSITION_TOL) | (path_ang > PATH_ORIENTATION_TOL)
@@ -189,4 +190,7 @@ def _first_failure(rollout, mode, links, link_contacts, path_pos, path_ang) -> s
                                  f"{path_pos[i] * 1e3:.3f} mm, {math.degrees(path_ang[i]):.3f}° "
                                  f"(allowed {PATH_POSITION_TOL * 1e3:g} mm, "
                                  f"{math.degrees(PATH_ORIENTATION_TOL):g}°)"))
-    return min(candidates)[2] if candidates else None
+    if not candidates:
+        return None
+    i, _, text = min(candidates)
+    return i, text

@@ -1,68 +1,83 @@
-"""The strategies, one module each, behind one registry that the CLI and the tests read.
+"""The strategies, one module each, behind one registry that the command line, the sweeps and the tests read.
 
-Every solver is ``solve(problem, params=None, rng=None) -> Result``.
+Every solver is ``solve(problem, params=None, rng=None) -> Result``; ``params`` is an instance of the
+method's parameter dataclass (None: its defaults, the paper's values where the paper has them) and
+``rng`` a ``numpy.random.Generator`` (used by stochastic methods only).
 """
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from mjredund.errors import MjRedundError, ParameterError
+from mjredund.errors import MjRedundError
+from mjredund.params import parse_text, specs
 from mjredund.solvers import ejm, ga, gpm, optimal
-from mjredund.solvers.base import CLEARANCE_MODES, Problem, Result
+from mjredund.solvers.base import Result
+from mjredund.task import Problem
 
 Solver = Callable[..., Result]
 
-# The paper's four strategies (SPEC §2).
-SOLVERS: dict[str, Solver] = {
-    "gpm-mxdc": gpm.solve_mxdc,
-    "gpm-rpf": gpm.solve_rpf,
-    "ejm": ejm.solve,
-    "ga": ga.solve,
-}
-# Beyond the paper: the reference every method is scored against.
-METHODS: dict[str, Solver] = {**SOLVERS, "optimal": optimal.solve}
+
+@dataclass(frozen=True)
+class Method:
+    """One registered method: its name, solve function and parameter dataclass."""
+
+    name: str
+    solve: Solver
+    params: type
+    stochastic: bool = False
+    paper: bool = True  # one of the paper's strategies (not the optimum or a peer solver)
+
+    def make_params(self, overrides: Mapping[str, Any] | None = None):
+        """The parameters with ``overrides`` applied (values already typed), validated."""
+        overrides = dict(overrides or {})
+        valid = specs(self.params)
+        for key in overrides:
+            if key not in valid:
+                raise MjRedundError(f"unknown parameter '{key}' for {self.name}; valid: {', '.join(valid)}")
+        return self.params(**overrides)
+
+    def parse_params(self, items: Mapping[str, str]):
+        """The parameters from command-line text ``{name: text}``, each typed by its field."""
+        try:
+            return self.make_params({k: parse_text(self.params, k, v) for k, v in items.items()})
+        except MjRedundError as exc:
+            raise type(exc)(f"{self.name}: {exc}") from None
 
 
-# Each method's parameter dataclass; its defaults are the paper's values where the paper has them.
-PARAMS: dict[str, type] = {
-    "gpm-mxdc": gpm.MxdcParams,
-    "gpm-rpf": gpm.RpfParams,
-    "ejm": ejm.EjmParams,
-    "ga": ga.GAParams,
-    "optimal": optimal.OptimalParams,
-}
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method("gpm-mxdc", gpm.solve_mxdc, gpm.MxdcParams),
+    Method("gpm-rpf", gpm.solve_rpf, gpm.RpfParams),
+    Method("ejm", ejm.solve, ejm.EjmParams),
+    Method("ga", ga.solve, ga.GAParams, stochastic=True),
+    Method("optimal", optimal.solve, optimal.OptimalParams, paper=False),
+)}
 
 
-def make_params(name: str, overrides: Mapping[str, Any]):
-    """The parameters of method ``name`` with ``overrides`` applied, validated by the dataclass."""
-    get_solver(name)
-    cls = PARAMS[name]
-    valid = [f.name for f in dataclasses.fields(cls)]
-    for key in overrides:
-        if key not in valid:
-            raise ParameterError(f"unknown parameter '{key}' for {name}; valid: {', '.join(valid)}")
-    try:
-        return cls(**overrides)
-    except TypeError as exc:  # a value of the wrong kind, caught before __post_init__ could say it better
-        raise ParameterError(f"bad parameter for {name}: {exc}") from None
-
-
-def get_solver(name: str) -> Solver:
-    """The solver registered as ``name``; ValueError listing the valid names otherwise."""
+def get_method(name: str) -> Method:
+    """The method registered as ``name``; MjRedundError listing the valid names otherwise."""
     try:
         return METHODS[name]
     except KeyError:
-        raise MjRedundError(f"Unknown method '{name}'; valid: {', '.join(METHODS)}, all") from None
+        raise MjRedundError(f"unknown method '{name}'; valid: {', '.join(METHODS)}, all") from None
+
+
+def get_solver(name: str) -> Solver:
+    """The solve function of method ``name``."""
+    return get_method(name).solve
+
+
+def make_params(name: str, overrides: Mapping[str, Any]):
+    """The parameters of method ``name`` with typed ``overrides`` applied, validated."""
+    return get_method(name).make_params(overrides)
 
 
 def solve(name: str, problem: Problem, params=None, rng: np.random.Generator | None = None) -> Result:
-    return get_solver(name)(problem, params, rng)
+    return get_method(name).solve(problem, params, rng)
 
 
-__all__ = ["CLEARANCE_MODES", "METHODS", "PARAMS", "SOLVERS", "Problem", "Result", "get_solver", "make_params",
-           "solve"]
+__all__ = ["METHODS", "Method", "Problem", "Result", "get_method", "get_solver", "make_params", "solve"]

@@ -20,7 +20,7 @@ a joint more than ``max_reference_move`` (6°) from the previous reference — �
 reaching it at k = 1 would jump 22.8° — or after ``transpose_iterations`` (200) iterations, where the
 extended system has no solution close by. Then the pose is polished to ``tol`` by Gauss–Newton steps
 without self-motion (≲ 1 mm of tool motion): ε_d lets the tip sit 1 mm inside the contour, the tool
-capsule may only go 0.5 mm in (SPEC §3).
+capsule may only go 0.5 mm in (mjredund.task).
 Measured on the seed task (MuJoCo figures): ccp 17.46 rad, links 1–3 ≥ 5.1 mm (CCPs ≥ 15.2 mm);
 links 17.94 rad, links 1–3 ≥ 14.1 mm; tool ≥ −0.001 mm; median 34 iterations (max 229): the transpose iteration
 converges linearly, 1.5–2.5 ms per step in Python floats, ~50 µs compiled (ejm_kernel). The totals move by < 0.02 rad
@@ -54,12 +54,12 @@ to the last bit, which matters because the iteration is chaotic).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from mjredund.errors import ParameterError
-from mjredund.solvers.base import Problem, Result, StepOutcome, check_positive, walk
+from mjredund.params import Params, choice, integer, number
+from mjredund.solvers.base import Result, StepOutcome, walk
 from mjredund.solvers.linalg import (
     Chain,
     evaluate,
@@ -73,12 +73,13 @@ from mjredund.solvers.linalg import (
     solve_small,
     transpose_step_small,
 )
+from mjredund.task import Problem
 
 ITERATIONS = ("transpose", "newton")
 
 
 @dataclass(frozen=True)
-class EjmParams:
+class EjmParams(Params):
     """EJM iteration settings.
 
     iteration: "transpose" (eq. 19 as printed) or "newton" (eq. 19 with J_ext⁻¹ in place of J_extᵀ).
@@ -92,25 +93,13 @@ class EjmParams:
         (transpose path: a step that would go beyond it drops the f_c row for that reference).
     """
 
-    iteration: str = "transpose"
-    transpose_iterations: int = 200
-    tol: float = 1e-6
-    step_tol: float = 1e-4
-    max_iterations: int = 50
-    max_iteration_step: float = 0.1
-    max_reference_move: float = math.radians(6.0)
-
-    def __post_init__(self):
-        if self.iteration not in ITERATIONS:
-            raise ParameterError(f"`iteration` must be one of {', '.join(ITERATIONS)}, it is {self.iteration!r}")
-        if not (isinstance(self.transpose_iterations, int) and self.transpose_iterations >= 1):
-            raise ParameterError(f"`transpose_iterations` must be an integer ≥ 1, it is {self.transpose_iterations!r}")
-        check_positive("tol", self.tol, " [m, rad]")
-        check_positive("step_tol", self.step_tol, " [rad]")
-        if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
-            raise ParameterError(f"`max_iterations` must be an integer ≥ 1, it is {self.max_iterations!r}")
-        check_positive("max_iteration_step", self.max_iteration_step, " [rad]")
-        check_positive("max_reference_move", self.max_reference_move, " [rad]")
+    iteration: str = choice("transpose", ITERATIONS)
+    transpose_iterations: int = integer(200, 1, 100_000)
+    tol: float = number(1e-6, 0.0, 1e-2, low_open=True, unit="m, rad")
+    step_tol: float = number(1e-4, 0.0, 1.0, low_open=True, unit="rad")
+    max_iterations: int = integer(50, 1, 10_000)
+    max_iteration_step: float = number(0.1, 0.0, math.pi, low_open=True, unit="rad")
+    max_reference_move: float = number(math.radians(6.0), 0.0, math.pi, low_open=True, unit="rad")
 
 
 def objective_terms(chain: Chain, q: np.ndarray, hessian: bool = False):
@@ -186,7 +175,7 @@ def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result
         before = prev if converged else None
         return StepOutcome(np.array(q), it, failure)
 
-    return walk(problem, "ejm", asdict(params), step)
+    return walk(problem, "ejm", params.record(), step)
 
 
 def _predict(chain: Chain, prev: list, before: list | None, params: EjmParams) -> list:

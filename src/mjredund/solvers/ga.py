@@ -1,14 +1,14 @@
 """The GA strategy (paper §4): one genetic algorithm per reference step, fitness eq. 22, constraints eq. 23.
 
 At step k the variables are the joint angles (eq. 20) inside the box θ_{k−1} ± Δθ (eq. 21); the fitness
-is the joint displacement Σ|θ − θ_{k−1}| (eq. 22); the constraints (eq. 23, componentwise as SPEC §1 reads
-ε_d) are
+is the joint displacement Σ|θ − θ_{k−1}| (eq. 22); the constraints (eq. 23, componentwise, as ε_d
+is read everywhere here) are
 
 - pose: |x − x_d| ≤ 1 mm, |y − y_d| ≤ 1 mm, |φ − φ_d| ≤ 0.1° (``problem.tolerance``);
 - clearance: min of ``problem.distances`` ≥ ``problem.d0`` (ccp: the CCPs' d_p ≥ 15 mm; links: surface
   clearance of links 1 … n−1 ≥ 10 mm);
-- tool: the tool capsule's surface distance ≥ −0.5 mm (SPEC §3). The pose tolerance alone does not give
-  this: a tip 1 mm inside the contour puts the tool's rounded end 1 mm into the obstacle. So it is a third
+- tool: the tool capsule's surface distance ≥ −0.5 mm (``task.TOOL_CLEARANCE``). The pose tolerance alone does
+  not give this: a tip 1 mm inside the contour puts the tool's rounded end 1 mm into the obstacle. So it is a third
   constraint, in both modes.
 
 Constraint handling is Deb's rules (feasible before infeasible; feasible by fitness, infeasible by total
@@ -39,13 +39,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
 from mjredund.errors import ParameterError
+from mjredund.params import Params, angles, flag, integer, number
 from mjredund.solvers import ga_operators as ops
-from mjredund.solvers.base import TOOL_CLEARANCE, Problem, Result, StepOutcome, walk
+from mjredund.solvers.base import Result, StepOutcome, walk
+from mjredund.task import MAX_JOINT_STEP, TOOL_CLEARANCE, Problem
 
 # Paper §5: the GA's box half-widths for the 4-DOF seed arm.
 PAPER_DELTA_THETA = tuple(math.radians(d) for d in (4.0, 7.0, 8.0, 4.0))
@@ -56,7 +58,7 @@ _DAMPING = 1e-12 * np.eye(3)  # [m², m, 1] added to J Jᵀ in the repair
 
 
 @dataclass(frozen=True)
-class GAParams:
+class GAParams(Params):
     """Settings of the per-step GA. Angles in [rad].
 
     ``delta_theta``: box half-widths Δθ (eq. 21), one per joint; None = the paper's [4°, 7°, 8°, 4°] for
@@ -65,41 +67,23 @@ class GAParams:
     ``max_generations``. ``mutation_rate``: probability of each further gene mutating (one always does).
     """
 
-    population: int = 50
-    tournament: int = 4
-    elite: int = 5
-    crossover_fraction: float = 0.8
-    mutation_scale: float = 0.1
-    mutation_rate: float = 0.25
-    max_generations: int = 100
-    stall_generations: int = 5
-    stall_tolerance: float = 1e-5  # [rad]
-    delta_theta: tuple[float, ...] | None = None
-    repair: bool = True
-    repair_iterations: int = 2
+    population: int = integer(50, 2, 10_000)
+    tournament: int = integer(4, 1, 10_000)
+    elite: int = integer(5, 0, 10_000)
+    crossover_fraction: float = number(0.8, 0.0, 1.0)
+    mutation_scale: float = number(0.1, 0.0, 10.0)
+    mutation_rate: float = number(0.25, 0.0, 1.0)
+    max_generations: int = integer(100, 1, 10_000)
+    stall_generations: int = integer(5, 1, 10_000)
+    stall_tolerance: float = number(1e-5, 0.0, 1.0, unit="rad")
+    delta_theta: tuple[float, ...] | None = angles(None, 0.0, MAX_JOINT_STEP)
+    repair: bool = flag(True)
+    repair_iterations: int = integer(2, 0, 100)
 
-    def __post_init__(self):
-        _check_int("population", self.population, 2)
-        _check_int("tournament", self.tournament, 1)
-        _check_int("max_generations", self.max_generations, 1)
-        _check_int("stall_generations", self.stall_generations, 1)
-        _check_int("repair_iterations", self.repair_iterations, 0)
-        if not (isinstance(self.elite, int) and 0 <= self.elite < self.population):
-            raise ParameterError(f"`elite` must be an integer in [0, population), it is {self.elite!r}")
-        for name in ("crossover_fraction", "mutation_rate"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and 0.0 <= value <= 1.0):
-                raise ParameterError(f"`{name}` must be in the range [0, 1], it is {value!r}")
-        for name in ("mutation_scale", "stall_tolerance"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0.0):
-                raise ParameterError(f"`{name}` must be a number ≥ 0, it is {value!r}")
-        if self.delta_theta is not None:
-            dt = tuple(self.delta_theta)
-            if not all(isinstance(d, int | float) and 0.0 < d <= math.radians(10.0) for d in dt) or not dt:
-                raise ParameterError(f"`delta_theta` must hold numbers in (0, 10°] [rad], "
-                                     f"it is {self.delta_theta!r}")
-            object.__setattr__(self, "delta_theta", tuple(float(d) for d in dt))
+    def check(self) -> None:
+        if self.elite >= self.population:
+            raise ParameterError(f"`elite` must be smaller than `population` ({self.population}), "
+                                 f"it is {self.elite}")
 
     def box(self, n: int) -> np.ndarray:
         """Half-widths Δθ for an n-joint arm, ``(n,)`` [rad]."""
@@ -108,11 +92,6 @@ class GAParams:
         if len(self.delta_theta) != n:
             raise ParameterError(f"`delta_theta` has {len(self.delta_theta)} entries, the arm has {n} joints")
         return np.array(self.delta_theta)
-
-
-def _check_int(name: str, value, least: int) -> None:
-    if not (isinstance(value, int) and not isinstance(value, bool) and value >= least):
-        raise ParameterError(f"`{name}` must be an integer ≥ {least}, it is {value!r}")
 
 
 class StepEvaluator:
@@ -287,6 +266,6 @@ def solve(problem: Problem, params: GAParams | None = None, rng: np.random.Gener
                                                 f"generations; the best breaks: {describe_violation(last.g[b], ev)}")
         return StepOutcome(last.x[b].copy(), gens)
 
-    record = asdict(params)
+    record = params.record()
     record["delta_theta"] = half.tolist()
     return walk(problem, "ga", record, step)

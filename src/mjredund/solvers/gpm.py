@@ -6,10 +6,10 @@ corrections ``dθ = J⁺ dx`` (z = 0: minimum norm, so they do not undo the self
 until the pose is within ``tol`` of x_d(k). The null-space term is applied once per reference, so
 the criterion's gain means the same whatever number of corrections follow. It is scaled down,
 direction kept, to move no joint more than ``max_null_step`` (6°): 1/d and 1/ρ grow without bound
-near the obstacle, and a reference step must stay under the 10° rule (SPEC §1). On the seed task the
+near the obstacle, and a reference step must stay under the 10° rule (mjredund.task). On the seed task the
 cap acts only in links mode with MXDC (16.015 → 15.907 rad); a 5-link arm needs it (a 12.5° jump).
 
-Reading of the paper's constants (SPEC §2; the printed values taken in SI units would give a
+Reading of the paper's constants (docs/paper-corrections.md; the printed values taken in SI units would give a
 null-space step of 10²–10⁴ rad):
 
 - The guarded distances d (CCP or link surface, ``problem.distances``) enter each criterion in units
@@ -27,13 +27,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from mjredund.errors import ParameterError
-from mjredund.solvers.base import Problem, Result, StepOutcome, check_positive, walk
+from mjredund.params import Params, integer, number
+from mjredund.solvers.base import Result, StepOutcome, walk
 from mjredund.solvers.linalg import Chain, forward_small, gpm_step_small, guards_small, pinv_apply_small
+from mjredund.task import Problem
 
 # Largest joint move of the null-space term in one reference [rad]: near the obstacle 1/d and 1/ρ
 # grow without bound, and with the pose part (≤ ~3.5° here) a step must stay under the 10° rule.
@@ -44,15 +45,8 @@ MAX_NULL_STEP = math.radians(6.0)
 Criterion = Callable[[list, list, int], list]
 
 
-def _check_loop(tol: float, max_iterations: int, max_null_step: float) -> None:
-    check_positive("tol", tol, " [m, rad]")
-    check_positive("max_null_step", max_null_step, " [rad]")
-    if not (isinstance(max_iterations, int) and max_iterations >= 1):
-        raise ParameterError(f"`max_iterations` must be an integer ≥ 1, it is {max_iterations!r}")
-
-
 @dataclass(frozen=True)
-class MxdcParams:
+class MxdcParams(Params):
     """GPM with the Maximum Distance Criterion.
 
     psi_max: ψ at k = n_g; ψ = psi_max·k/n_g (paper: 0.4), dimensionless (F is dimensionless).
@@ -62,23 +56,15 @@ class MxdcParams:
     max_null_step: the null-space term (I − J⁺J) z is scaled down to move no joint more than this [rad].
     """
 
-    psi_max: float = 0.4
-    d_ref: float | None = None
-    tol: float = 1e-6
-    max_iterations: int = 20
-    max_null_step: float = MAX_NULL_STEP
-
-    def __post_init__(self):
-        if not (isinstance(self.psi_max, int | float) and math.isfinite(self.psi_max)
-                and self.psi_max >= 0):
-            raise ParameterError(f"`psi_max` must be a number ≥ 0, it is {self.psi_max!r}")
-        if self.d_ref is not None:
-            check_positive("d_ref", self.d_ref, " [m]")
-        _check_loop(self.tol, self.max_iterations, self.max_null_step)
+    psi_max: float = number(0.4, 0.0, 1e3)
+    d_ref: float | None = number(None, 0.0, 10.0, low_open=True, unit="m", optional=True)
+    tol: float = number(1e-6, 0.0, 1e-2, low_open=True, unit="m, rad")
+    max_iterations: int = integer(20, 1, 10_000)
+    max_null_step: float = number(MAX_NULL_STEP, 0.0, math.pi, low_open=True, unit="rad")
 
 
 @dataclass(frozen=True)
-class RpfParams:
+class RpfParams(Params):
     """GPM with the Repulsive Potential Field.
 
     eta: scaling factor η of the dimensionless potential (paper: 0.3).
@@ -86,17 +72,11 @@ class RpfParams:
     tol, max_iterations, max_null_step: as for MxdcParams.
     """
 
-    eta: float = 0.3
-    rho0: float = 0.02
-    tol: float = 1e-6
-    max_iterations: int = 20
-    max_null_step: float = MAX_NULL_STEP
-
-    def __post_init__(self):
-        if not (isinstance(self.eta, int | float) and math.isfinite(self.eta) and self.eta >= 0):
-            raise ParameterError(f"`eta` must be a number ≥ 0, it is {self.eta!r}")
-        check_positive("rho0", self.rho0, " [m]")
-        _check_loop(self.tol, self.max_iterations, self.max_null_step)
+    eta: float = number(0.3, 0.0, 1e3)
+    rho0: float = number(0.02, 0.0, 10.0, low_open=True, unit="m")
+    tol: float = number(1e-6, 0.0, 1e-2, low_open=True, unit="m, rad")
+    max_iterations: int = integer(20, 1, 10_000)
+    max_null_step: float = number(MAX_NULL_STEP, 0.0, math.pi, low_open=True, unit="rad")
 
 
 def mxdc_criterion(d, grad_d, d_ref: float) -> tuple[float, list]:
@@ -183,7 +163,7 @@ def solve_gpm(problem: Problem, criterion: Criterion, tol: float, max_iterations
 def solve_mxdc(problem: Problem, params: MxdcParams | None = None, rng=None) -> Result:
     """GPM with MXDC (paper §3.1.1). ``rng`` is unused: the method is deterministic."""
     params = MxdcParams() if params is None else params
-    record = {**asdict(params), "d_ref": problem.d0 if params.d_ref is None else params.d_ref}
+    record = {**params.record(), "d_ref": problem.d0 if params.d_ref is None else params.d_ref}
     return solve_gpm(problem, mxdc(params, problem), params.tol, params.max_iterations,
                      params.max_null_step, "gpm-mxdc", record)
 
@@ -192,4 +172,4 @@ def solve_rpf(problem: Problem, params: RpfParams | None = None, rng=None) -> Re
     """GPM with RPF (paper §3.1.2). ``rng`` is unused: the method is deterministic."""
     params = RpfParams() if params is None else params
     return solve_gpm(problem, rpf(params, problem), params.tol, params.max_iterations,
-                     params.max_null_step, "gpm-rpf", asdict(params))
+                     params.max_null_step, "gpm-rpf", params.record())

@@ -1,6 +1,6 @@
 """The globally least total joint displacement path: dynamic programming on the self-motion curves.
 
-Beyond the paper (issue 6). Every step's configurations that meet the pose exactly form a curve,
+Beyond the paper. Every step's configurations that meet the pose exactly form a curve,
 parameterised by θ1 and the elbow branch (:mod:`mjredund.selfmotion`). A dynamic programme over a grid of
 θ1 on both branches, infeasible nodes dropped and every joint limited to MAX_JOINT_STEP per step, finds
 the path from θ0 of least Σ_k Σ_i |θ_i(k) − θ_i(k−1)|: the global optimum up to the discretisation.
@@ -18,16 +18,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
 from mjredund import clearance, selfmotion
 from mjredund.errors import ParameterError
-from mjredund.solvers.base import Problem, Result
-from mjredund.task import MAX_JOINT_STEP
+from mjredund.params import Params, flag, integer, number
+from mjredund.solvers.base import Result
+from mjredund.task import MAX_JOINT_STEP, TOOL_CLEARANCE, Problem
 
-TOOL_MIN_CLEARANCE = -5e-4  # [m] the tool rides on the contour; it may not sink deeper (SPEC §3)
 _TUBE_SHRINK = 4.0  # each refinement level divides the θ1 spacing by this
 _MIN_GAIN = 1e-9  # [rad] a pass that gains less ends its level
 _MAX_PASSES = 30  # re-centred tube programmes per refinement level, at most
@@ -41,7 +41,7 @@ _BISECTIONS = 40  # a 10° cell halved 40 times: 2e-13 rad from the clearance bo
 
 
 @dataclass(frozen=True)
-class OptimalParams:
+class OptimalParams(Params):
     """Discretisation and refinement of the dynamic programme.
 
     grid: θ1 nodes over a full turn (spacing 2π / grid [rad]), one at θ0's θ1; ≥ 36 so that one
@@ -53,28 +53,16 @@ class OptimalParams:
         next level's spacing is s / 4.
     """
 
-    grid: int = 90
-    subslots: int = 16
-    refine: bool = True
-    refine_tol: float = 1e-6
-    tube: int = 8
+    grid: int = integer(90, 36, 720)
+    subslots: int = integer(16, 1, 64)
+    refine: bool = flag(True)
+    refine_tol: float = number(1e-6, 0.0, math.pi / 36, low_open=True, unit="rad")
+    tube: int = integer(8, 1, 64)
 
-    def __post_init__(self):
-        if not (isinstance(self.grid, int) and not isinstance(self.grid, bool) and self.grid >= 36):
-            raise ParameterError(f"`grid` must be an integer ≥ 36 (θ1 samples over a full turn), "
-                                 f"it is {self.grid!r}")
-        if not (isinstance(self.subslots, int) and not isinstance(self.subslots, bool)
-                and self.subslots >= 1):
-            raise ParameterError(f"`subslots` must be an integer ≥ 1 (off-grid states per grid cell), "
-                                 f"it is {self.subslots!r}")
-        if not isinstance(self.refine, bool):
-            raise ParameterError(f"`refine` must be True or False, it is {self.refine!r}")
-        if not (isinstance(self.refine_tol, int | float) and not isinstance(self.refine_tol, bool)
-                and math.isfinite(self.refine_tol) and 0 < self.refine_tol <= math.pi / self.grid):
-            raise ParameterError(f"`refine_tol` must be a positive angle [rad] of at most half the grid "
-                                 f"spacing, π/grid = {math.pi / self.grid:.4g}, it is {self.refine_tol!r}")
-        if not (isinstance(self.tube, int) and not isinstance(self.tube, bool) and self.tube >= 1):
-            raise ParameterError(f"`tube` must be an integer ≥ 1 (nodes each side), it is {self.tube!r}")
+    def check(self) -> None:
+        if self.refine_tol > math.pi / self.grid:
+            raise ParameterError(f"`refine_tol` must be at most half the grid spacing, π/grid = "
+                                 f"{math.pi / self.grid:.4g} rad, it is {self.refine_tol!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -373,11 +361,11 @@ def plan(problem: Problem, params: OptimalParams | None = None) -> Plan:
                     f"within {math.degrees(MAX_JOINT_STEP):g}° per joint of any path that reaches step "
                     f"{failed - 1} (θ1 grid {params.grid})")
     tool = clearance.link_distances(problem.arm, path[1:])[:, -1]  # the same for any path: the pose fixes it
-    if np.any(tool < TOOL_MIN_CLEARANCE):
-        k = int(np.argmax(tool < TOOL_MIN_CLEARANCE)) + 1
+    if np.any(tool < TOOL_CLEARANCE):
+        k = int(np.argmax(tool < TOOL_CLEARANCE)) + 1
         return Plan(path[:k], _cost(path[:k]), grid_cost, 0, k,
                     f"step {k}: the pose puts the tool {-tool[k - 1] * 1e3:.2f} mm into the obstacle "
-                    f"(at most {-TOOL_MIN_CLEARANCE * 1e3:g} mm)")
+                    f"(at most {-TOOL_CLEARANCE * 1e3:g} mm)")
     passes = 0
     cost = grid_cost
     spacing = math.pi / params.grid  # the first tube: half the grid spacing
@@ -411,4 +399,4 @@ def solve(problem: Problem, params: OptimalParams | None = None, rng: np.random.
     times = np.full(steps_done, elapsed / max(steps_done, 1))
     iterations = np.full(steps_done, 1 + out.passes)
     return Result("optimal", out.q, out.failed_step is None, out.message, iterations, times,
-                  asdict(params), failed_step=out.failed_step)
+                  params.record(), failed_step=out.failed_step)
