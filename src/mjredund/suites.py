@@ -23,7 +23,7 @@ import numpy as np
 from mjredund import clearance, kinematics, selfmotion
 from mjredund.errors import ModelError, MjRedundError
 from mjredund.model import Arm, load_arm, load_arm_from_string
-from mjredund.solvers.base import CCP_D0, LINK_D0
+from mjredund.task import DEFAULT_D0
 
 LINK_RADIUS = 0.005  # [m] capsule radius of every link (models/README.md)
 OBSTACLE_HALF_HEIGHT = 0.1  # [m]
@@ -286,14 +286,14 @@ def geometry(d: Draw, name: str = "candidate") -> Arm:
                ee_site_id=-1, ccp_site_ids=none, ccp_links=ccp_links,
                ccp_offsets=np.array(d.ccp_offsets), obstacle_geom_id=-1,
                obstacle_centre=np.array(d.obstacle_centre), obstacle_radius=d.obstacle_radius,
-               home=np.zeros(n), contour_alpha0=d.alpha0, contour_phi0=d.phi0, contour_step=0.0,
+               home=np.zeros(n), joint_ranges=np.tile([-np.inf, np.inf], (n, 1)), contour_alpha0=d.alpha0, contour_phi0=d.phi0, contour_step=0.0,
                contour_steps=0)
 
 
 def _clear(arm: Arm, q: np.ndarray, margin: float) -> np.ndarray:
     """Configurations ``(..., n)`` that keep both modes' d0 plus ``margin``: CCPs and links 1 … n−1."""
-    ccp = clearance.ccp_distances(arm, q).min(axis=-1) >= CCP_D0 + margin
-    links = clearance.link_distances(arm, q)[..., :-1].min(axis=-1) >= LINK_D0 + margin
+    ccp = clearance.ccp_distances(arm, q).min(axis=-1) >= DEFAULT_D0["ccp"] + margin
+    links = clearance.link_distances(arm, q)[..., :-1].min(axis=-1) >= DEFAULT_D0["links"] + margin
     return ccp & links
 
 

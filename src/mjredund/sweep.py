@@ -69,10 +69,9 @@ def canonical_params(overrides: dict[str, Any]) -> str:
 
 def is_stochastic(method: str) -> bool:
     """Whether the method draws from its random generator (then each seed is its own case)."""
-    from mjredund.solvers import METHODS
+    from mjredund.solvers import get_method
 
-    entry = METHODS[method]
-    return bool(getattr(entry, "stochastic", method == "ga"))
+    return get_method(method).stochastic
 
 
 def plan_cases(tasks: Sequence, methods: Sequence[str], modes: Sequence[str], seeds: Sequence[int],
@@ -119,51 +118,29 @@ def import_plugins(modules: Iterable[str]) -> None:
             raise MjRedundError(f"--plugin: cannot import module '{name}': {exc}") from None
 
 
-def run_record(problem, method: str, params=None, seed: int = 0, simulate: bool = False,
-               step_time: float = 0.05) -> dict[str, Any]:
-    """The result record of one method on one problem, as ``run.py --json`` writes it."""
-    try:
-        from mjredund.results import run_method
-    except ImportError:
-        return _record_fallback(problem, method, params, seed, simulate, step_time)
-    return run_method(problem, method, params=params, seed=seed, simulate=simulate, step_time=step_time)
-
-
-def _record_fallback(problem, method, params, seed, simulate, step_time) -> dict[str, Any]:
-    """What the command line does for one method (until the library has ``results.run_method``)."""
-    from mjredund.results import reference_record
-    from mjredund.solvers import get_solver
-
-    result = get_solver(method)(problem, params, np.random.default_rng(seed))
-    record = reference_record(problem, result, seed)
-    record["failed_step"] = result.failed_step
-    if simulate:
-        from mjredund import simulate as sim
-        from mjredund import verify
-
-        ro = sim.rollout(problem.arm, result.q, step_time=step_time)
-        ver = verify.verify_rollout(problem.arm, ro, problem.clearance, problem.references[: len(result.q)])
-        record["sim"] = ver.to_sim_dict()
-        if record["success"] and not ver.ok:
-            record["success"] = False
-            record["message"] = f"simulation: {ver.message}"
-    return record
-
-
 def _problem(arm, mode: str):
-    try:
-        from mjredund.task import Problem
-    except ImportError:
-        from mjredund.solvers.base import Problem
+    from mjredund.task import Problem
+
     return Problem(arm, mode)
+
+
+def _params(method: str, overrides: dict[str, Any]):
+    """The method's parameters from overrides read back from JSON (which has lists for tuples)."""
+    from mjredund.solvers import make_params
+
+    if not overrides:
+        return None
+    return make_params(method, {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
 
 
 def feasibility_of(arm) -> dict[str, tuple[bool, float | None]]:
     """Per clearance mode: whether a path meets the mode's requirement, and the least Σ|Δθ| [rad] of one
     (the optimal method, its figures recomputed like any method's). Four-joint arms only."""
+    from mjredund.results import run_method
+
     out = {}
     for mode in CLEARANCE_MODES:
-        record = run_record(_problem(arm, mode), "optimal")
+        record, _ = run_method(_problem(arm, mode), "optimal")
         ok = bool(record["success"])
         out[mode] = (ok, record["total_joint_displacement"] if ok else None)
     return out
@@ -175,19 +152,11 @@ def _now() -> str:
 
 def figures_of(record: dict[str, Any]) -> dict[str, Any]:
     """The database columns of a result record (``resultsdb.RUN_FIGURES``, ``SIM_COLUMNS``)."""
-    steps = np.asarray(record["step_times"], dtype=float)
-    iters = np.asarray(record["iterations"], dtype=float)
-    row = {
+    row = {k: record[k] for k, _ in resultsdb.RUN_FIGURES}
+    row.update({
         "success": int(bool(record["success"])),
-        "message": record["message"],
-        "failed_step": record.get("failed_step"),
-        **{k: record[k] for k in ("total_joint_displacement", "max_position_error", "max_orientation_error",
-                                  "min_ccp_clearance", "min_link_clearance", "solve_time")},
-        "step_time_median": float(np.median(steps)) if len(steps) else None,
-        "step_time_p95": float(np.percentile(steps, 95)) if len(steps) else None,
-        "iterations_median": float(np.median(iters)) if len(iters) else None,
         "joint_references": json.dumps(record["joint_references"]),
-    }
+    })
     sim = record.get("sim")
     if sim is not None:
         for key in ("max_position_error", "max_orientation_error", "min_link_clearance", "min_tool_clearance",
@@ -207,13 +176,11 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
         if job["kind"] == "feasibility":
             out = {"status": "ok", "feasibility": feasibility_of(arm)}
         else:
-            from mjredund.solvers import make_params
+            from mjredund.results import run_method
 
-            overrides = json.loads(job["params"])
-            params = make_params(job["method"], overrides) if overrides else None
             seed = 0 if job["seed"] is None else job["seed"]
-            record = run_record(_problem(arm, job["mode"]), job["method"], params, seed, job["simulate"],
-                                job["step_time"])
+            record, _ = run_method(_problem(arm, job["mode"]), job["method"], _params(job["method"],
+                                   json.loads(job["params"])), seed, job["simulate"], job["step_time"])
             out = figures_of(record)
             out["status"] = "ok" if record["success"] else "failed"
     except Exception as exc:  # noqa: BLE001 — a broken case is a result of the sweep, not its end

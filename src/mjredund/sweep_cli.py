@@ -12,7 +12,6 @@ interrupted (every row committed so far stays).
 from __future__ import annotations
 
 import argparse
-import ast
 import itertools
 import math
 import os
@@ -73,17 +72,12 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
-def _parse_value(text: str) -> Any:
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
-
-
 def parse_grid(items: list[str], methods: list[str]) -> dict[str, list[dict[str, Any]]]:
-    """``METHOD.NAME=V1,V2`` items → per method the list of override sets, each validated."""
+    """``METHOD.NAME=V1,V2`` items → per method the list of override sets, typed by the parameter
+    dataclass's fields and validated (an angle list is one value in brackets: ``(4,7,8,4)``)."""
     from mjredund import sweep
-    from mjredund.solvers import make_params
+    from mjredund.params import parse_text
+    from mjredund.solvers import get_method
 
     values: dict[str, dict[str, list[Any]]] = {}
     for item in items:
@@ -95,13 +89,18 @@ def parse_grid(items: list[str], methods: list[str]) -> dict[str, list[dict[str,
             raise ParameterError(f"--param {item}: method '{method}' is not swept (--methods: {', '.join(methods)})")
         if name in values.get(method, {}):
             raise ParameterError(f"--param {method}.{name} is given twice")
-        values.setdefault(method, {})[name] = [_parse_value(v) for v in sweep.split_values(rhs)]
+        entry = get_method(method)
+        try:
+            typed = [parse_text(entry.params, name, v) for v in sweep.split_values(rhs)]
+        except MjRedundError as exc:
+            raise ParameterError(f"--param {method}.{name}: {exc}") from None
+        values.setdefault(method, {})[name] = typed
     grids = {}
     for method, by_name in values.items():
         names = list(by_name)
         combos = [dict(zip(names, vs, strict=True)) for vs in itertools.product(*by_name.values())]
         for c in combos:
-            make_params(method, c)  # refuse a bad value now, not in every case
+            get_method(method).make_params(c)  # a combination the dataclass refuses: now, not in every case
         grids[method] = combos
     return grids
 
