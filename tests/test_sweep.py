@@ -254,3 +254,31 @@ def test_param_values_multiply_the_cases(suite_file):
     ga = [c for c in cases if c.method == "ga"]
     assert len(ga) == 2 * 2 * 6 and len(cases) - len(ga) == 2
     assert len({c.run_key for c in cases}) == len(cases)
+
+
+class RecordingPool(sweep.InlinePool):
+    """The in-process pool, noting the kind of every job it runs."""
+
+    def __init__(self):
+        super().__init__()
+        self.kinds: list[str] = []
+
+    def run(self, jobs):
+        jobs = list(jobs)
+        self.kinds += [job["kind"] for _, job in jobs]
+        yield from super().run(jobs)
+
+
+def test_feasibility_is_read_from_the_optimal_runs_when_the_sweep_has_them(suite_file, serial_db, tmp_path):
+    tasks, _ = suites.load_tasks(suite_file)
+    cases = sweep.plan_cases(tasks, ["optimal"], ["ccp", "links"], [0], {})
+    pool = RecordingPool()
+    out = sweep.run_sweep(tmp_path / "opt.sqlite", tasks, cases, pool, progress=False)
+    assert pool.kinds == ["case"] * 4 and out.feasibility_done == 2
+    # The same figures as the feasibility jobs of the serial sweep computed.
+    assert tasks_table(tmp_path / "opt.sqlite") == tasks_table(serial_db)
+
+
+def test_angle_list_parameters_are_one_value_each():
+    grids = sweep_cli.parse_grid(["ga.delta_theta=(0.07,0.12,0.14,0.07),(0.05,0.1,0.1,0.05)"], ["ga"])
+    assert [g["delta_theta"] for g in grids["ga"]] == [(0.07, 0.12, 0.14, 0.07), (0.05, 0.1, 0.1, 0.05)]

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from mjredund import clearance, kinematics, selfmotion
-from mjredund.errors import ModelError, MjRedundError
+from mjredund.errors import MjRedundError, ModelError
 from mjredund.model import Arm, load_arm, load_arm_from_string
 from mjredund.task import DEFAULT_D0
 
@@ -45,7 +45,9 @@ FAMILY_KEYS = {
     "tool_angle_deg": 0.0,             # tool direction less the inward normal of the contour (0: radial)
     "ccp_position": 0.5,               # CCP place along its link, as a fraction of the link's length
     "home_margin": 0.005,              # [m] home's clearance beyond both modes' d0
+    "home": "random",                  # random: any clear configuration; widest: the clearest one
 }
+HOME_RULES = ("random", "widest")
 SUITE_KEYS = {"name", "seed", "count", "feasible_only", "models", "contour_steps", "contour_step_deg",
               "family"}
 MIN_JOINTS = 4
@@ -192,10 +194,17 @@ def _family(index: int, table: dict[str, Any], where: str) -> dict[str, Any]:
 
 def _distribution(spec, key: str, where: str) -> tuple:
     """``("fixed", v)``, ``("uniform", lo, hi)`` or ``("choice", v1, …)``, every value in range."""
-    low, high = _RANGES[key]
+    if key == "home":
+        low, high = None, None
+    else:
+        low, high = _RANGES[key]
     integral = key == "joints"
 
     def check(v):
+        if key == "home":
+            if v not in HOME_RULES:
+                raise MjRedundError(f"{where}: 'home' must be one of {', '.join(HOME_RULES)}, it is {v!r}")
+            return v
         ok = isinstance(v, int) and not isinstance(v, bool) if integral else (
             isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v))
         if not ok or not low <= v <= high:
@@ -213,7 +222,7 @@ def _distribution(spec, key: str, where: str) -> tuple:
         raise MjRedundError(f"{where}: '{key}': {kind} takes a non-empty list")
     values = [check(v) for v in values]
     if kind == "uniform":
-        if integral or len(values) != 2 or values[0] > values[1]:
+        if integral or key == "home" or len(values) != 2 or values[0] > values[1]:
             raise MjRedundError(f"{where}: '{key}': uniform takes [low, high] with low ≤ high"
                                 + (" (use choice for a whole number)" if integral else ""))
         return ("uniform", *values)
@@ -252,6 +261,7 @@ class Draw:
     phi0: float  # [rad]
     ccp_offsets: tuple[float, ...]  # (n − 2,) [m] from joint i of links 2 … n−1
     home_margin: float  # [m]
+    home_rule: str  # one of HOME_RULES
 
 
 def draw(family: dict[str, Any], rng: np.random.Generator) -> Draw:
@@ -268,7 +278,8 @@ def draw(family: dict[str, Any], rng: np.random.Generator) -> Draw:
     phi0 = alpha0 + math.pi + math.radians(round(_draw(family["tool_angle_deg"], rng), 2))
     where = _draw(family["ccp_position"], rng)
     ccp = tuple(round(where * length, 6) for length in inner[1:])
-    return Draw(inner + (tool,), centre, radius, alpha0, phi0, ccp, _draw(family["home_margin"], rng))
+    return Draw(inner + (tool,), centre, radius, alpha0, phi0, ccp, _draw(family["home_margin"], rng),
+                _draw(family["home"], rng))
 
 
 def geometry(d: Draw, name: str = "candidate") -> Arm:
@@ -286,21 +297,21 @@ def geometry(d: Draw, name: str = "candidate") -> Arm:
                ee_site_id=-1, ccp_site_ids=none, ccp_links=ccp_links,
                ccp_offsets=np.array(d.ccp_offsets), obstacle_geom_id=-1,
                obstacle_centre=np.array(d.obstacle_centre), obstacle_radius=d.obstacle_radius,
-               home=np.zeros(n), joint_ranges=np.tile([-np.inf, np.inf], (n, 1)), contour_alpha0=d.alpha0, contour_phi0=d.phi0, contour_step=0.0,
-               contour_steps=0)
+               home=np.zeros(n), joint_ranges=np.tile([-np.inf, np.inf], (n, 1)), contour_alpha0=d.alpha0,
+               contour_phi0=d.phi0, contour_step=0.0, contour_steps=0)
 
 
-def _clear(arm: Arm, q: np.ndarray, margin: float) -> np.ndarray:
-    """Configurations ``(..., n)`` that keep both modes' d0 plus ``margin``: CCPs and links 1 … n−1."""
-    ccp = clearance.ccp_distances(arm, q).min(axis=-1) >= DEFAULT_D0["ccp"] + margin
-    links = clearance.link_distances(arm, q)[..., :-1].min(axis=-1) >= DEFAULT_D0["links"] + margin
-    return ccp & links
+def _spare(arm: Arm, q: np.ndarray) -> np.ndarray:
+    """Clearance beyond both modes' d0 [m], the lesser of CCPs and links 1 … n−1, ``(...)``."""
+    ccp = clearance.ccp_distances(arm, q).min(axis=-1) - DEFAULT_D0["ccp"]
+    links = clearance.link_distances(arm, q)[..., :-1].min(axis=-1) - DEFAULT_D0["links"]
+    return np.minimum(ccp, links)
 
 
-def choose_home(arm: Arm, margin: float, rng: np.random.Generator) -> np.ndarray | None:
-    """A configuration on the self-motion of the start pose, clear by ``margin``, drawn uniformly among
-    the clear ones (n = 4: a θ1 grid on both elbow branches; n > 4: seeded Gauss–Newton from random
-    starts). None if there is none."""
+def choose_home(arm: Arm, margin: float, rng: np.random.Generator, rule: str = "random") -> np.ndarray | None:
+    """A configuration on the self-motion of the start pose with both modes' clearance plus ``margin``:
+    ``random`` draws it uniformly among those, ``widest`` takes the clearest (n = 4: a θ1 grid on both
+    elbow branches; n > 4: seeded Gauss–Newton from random starts). None if there is none."""
     pose = np.array([arm.obstacle_centre[0] + arm.obstacle_radius * math.cos(arm.contour_alpha0),
                      arm.obstacle_centre[1] + arm.obstacle_radius * math.sin(arm.contour_alpha0),
                      arm.contour_phi0])
@@ -318,10 +329,11 @@ def choose_home(arm: Arm, margin: float, rng: np.random.Generator) -> np.ndarray
         q = _gauss_newton_homes(arm, pose, rng)
     if not len(q):
         return None
-    q = q[_clear(arm, q, margin)]
-    if not len(q):
+    spare = _spare(arm, q)
+    clear = spare >= margin
+    if not clear.any():
         return None
-    home = q[int(rng.integers(len(q)))]
+    home = q[int(np.argmax(spare))] if rule == "widest" else q[clear][int(rng.integers(int(clear.sum())))]
     return np.remainder(home + math.pi, 2 * math.pi) - math.pi  # joint angles in [−π, π)
 
 
@@ -400,7 +412,8 @@ def mjcf(name: str, d: Draw, home: np.ndarray, steps: int, step: float) -> str:
             if i > 0:
                 lines.append(f'{pad}  <site name="ccp{i}" class="ccp" pos="{_f(d.ccp_offsets[i - 1])} 0 0"/>')
         else:
-            lines.append(f'{pad}  <geom name="link{i + 1}" class="tool" fromto="0 0 0 {_f(_tool_capsule(length))} 0 0"/>')
+            end = _f(_tool_capsule(length))
+            lines.append(f'{pad}  <geom name="link{i + 1}" class="tool" fromto="0 0 0 {end} 0 0"/>')
             lines.append(f'{pad}  <site name="ee" pos="{_f(length)} 0 0"/>')
     for i in reversed(range(n)):
         lines.append("    " + "  " * i + "</body>")
@@ -438,7 +451,7 @@ def generate(suite: Suite, feasibility: Callable[[Task], None] | None = None) ->
                                     f"task ({dict(gen.rejected)} of {gen.draws} draws thrown away)")
             d = draw(fam, rng)
             name = f"{suite.name}-{index + 1:03d}-{fam['name']}"
-            home = choose_home(geometry(d, name), d.home_margin, rng)
+            home = choose_home(geometry(d, name), d.home_margin, rng, d.home_rule)
             if home is None:
                 gen.rejected["no clear home"] += 1
                 continue

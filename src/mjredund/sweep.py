@@ -14,7 +14,6 @@ import collections
 import hashlib
 import importlib
 import json
-import math
 import multiprocessing as mp
 import multiprocessing.connection
 import signal
@@ -468,12 +467,12 @@ def _job(case: Case, task, simulate: bool, step_time: float) -> dict[str, Any]:
 
 def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate: bool = False,
               step_time: float = 0.05, retry_errors: bool = False, progress: bool = True,
-              on_row: Callable[[dict], None] | None = None) -> Outcome:
+              feasibility: bool = True, on_row: Callable[[dict], None] | None = None) -> Outcome:
     """Run every case not yet in the database at ``db_path`` on ``pool`` and write one row each.
 
-    First the feasibility of every four-joint task not yet known (the optimum in both modes, once per
-    task). ``on_row`` sees each row after its commit. KeyboardInterrupt propagates after the pool is
-    closed; every committed row stays.
+    Then the feasibility of every four-joint task not yet known (``feasibility=False`` skips it): read
+    from the task's optimal runs where the sweep has them, else computed on the pool, once per task.
+    ``on_row`` sees each row after its commit. KeyboardInterrupt propagates; every committed row stays.
     """
     from tqdm import tqdm
 
@@ -481,21 +480,6 @@ def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate
     con = _open(db_path)
     try:
         _store_tasks(con, tasks)
-        unknown = [r[0] for r in con.execute("SELECT task_id FROM tasks WHERE n_joints = 4 AND feasible_ccp IS NULL")
-                   if r[0] in by_id]
-        feas_done = 0
-        if unknown:
-            jobs = [(tid, {"kind": "feasibility", "task_id": tid, "name": by_id[tid].name,
-                           "model": by_id[tid].model}) for tid in unknown]
-            with tqdm(total=len(jobs), desc="feasibility", unit="task", disable=not progress, leave=False) as bar:
-                for tid, out in pool.run(jobs):
-                    if out["status"] == "ok":
-                        with con:
-                            _store_feasibility(con, tid, out["feasibility"])
-                        feas_done += 1
-                    else:
-                        bar.write(f"feasibility of {by_id[tid].name}: {out['status']}: {out.get('error')}")
-                    bar.update()
         keys = {c.run_key: c for c in cases}
         if retry_errors:
             with con:
@@ -519,9 +503,46 @@ def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate
                                     f"error {written['error'] + written['timeout']}", refresh=False)
                 if on_row is not None:
                     on_row(row)
+        feas_done = _fill_feasibility(con, by_id, pool, progress) if feasibility else 0
         return Outcome(len(keys), len(keys) - len(todo), written, feas_done)
     finally:
         con.close()
+
+
+def _fill_feasibility(con, by_id: dict, pool, progress: bool) -> int:
+    """Feasibility and optimum of the four-joint tasks that lack them; how many were filled."""
+    from tqdm import tqdm
+
+    unknown = [r[0] for r in con.execute("SELECT task_id FROM tasks WHERE n_joints = 4 AND feasible_ccp IS NULL")
+               if r[0] in by_id]
+    if not unknown:
+        return 0
+    # The optimal method's own runs answer it: defaults, no simulation (whose verdict is the motion's), this
+    # version — the same record feasibility_of makes.
+    found: dict[str, dict[str, tuple[bool, float | None]]] = collections.defaultdict(dict)
+    for tid, mode, ok, tjd in con.execute(
+            "SELECT task_id, mode, success, total_joint_displacement FROM runs WHERE method = 'optimal' "
+            "AND params = '{}' AND status IN ('ok', 'failed') AND sim_ok IS NULL AND version = ?", (VERSION,)):
+        found[tid][mode] = (bool(ok), tjd if ok else None)
+    filled = 0
+    with con:
+        for tid in unknown:
+            if set(found.get(tid, {})) == set(CLEARANCE_MODES):
+                _store_feasibility(con, tid, found[tid])
+                filled += 1
+    jobs = [(tid, {"kind": "feasibility", "task_id": tid, "name": by_id[tid].name, "model": by_id[tid].model})
+            for tid in unknown if set(found.get(tid, {})) != set(CLEARANCE_MODES)]
+    with tqdm(total=len(jobs), desc="feasibility", unit="task", disable=not progress or not jobs,
+              leave=False) as bar:
+        for tid, out in pool.run(jobs):
+            if out["status"] == "ok":
+                with con:
+                    _store_feasibility(con, tid, out["feasibility"])
+                filled += 1
+            else:
+                bar.write(f"feasibility of {by_id[tid].name}: {out['status']}: {out.get('error')}")
+            bar.update()
+    return filled
 
 
 def summary_rows(db_path, cases: Sequence[Case]) -> tuple[list[str], list[list[Any]]]:
@@ -590,7 +611,3 @@ def default_workers() -> int:
     import os
 
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
-def isfinite_positive(value: float) -> bool:
-    return math.isfinite(value) and value > 0

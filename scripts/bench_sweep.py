@@ -1,0 +1,95 @@
+"""Sweep throughput: one fixed small sweep on 1 and 2 local workers and on a two-worker Dask cluster.
+
+The sweep: 8 generated paper-like tasks × {gpm-rpf, ga} × both modes × seeds 0-1 (48 cases; the task
+feasibility is left out, it is not a case). Each backend starts, runs two warm-up cases, then the timed
+sweep into a fresh database. Prints cases per second, the speed-ups against the goals, and the driver's
+overhead per case (wall time less the workers' busy time, per case, with one worker) against the median
+case's solve time. Asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sqlite3
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from mjredund import suites, sweep
+from mjredund.table import text_table
+
+SUITE = """
+name = "bench"
+seed = 2026
+count = 8
+contour_start_deg = {uniform = [0, 360]}
+link_length = {uniform = [0.10, 0.13]}
+obstacle_radius = {uniform = [0.025, 0.035]}
+obstacle_distance = {uniform = [0.55, 0.62]}
+"""
+
+
+def timed(pool, tasks, cases, folder: Path, label: str) -> dict:
+    """Warm the pool up, then run the sweep into a fresh database; the figures of the run."""
+    warm = [(f"warm{i}", sweep._job(c, next(t for t in tasks if t.task_id == c.task_id), False, 0.05))
+            for i, c in enumerate(cases[:2])]
+    list(pool.run(warm))
+    db = folder / f"{label.replace(' ', '_')}.sqlite"
+    t0 = time.perf_counter()
+    sweep.run_sweep(db, tasks, cases, pool, progress=False, feasibility=False)
+    elapsed = time.perf_counter() - t0
+    con = sqlite3.connect(db)
+    walls = [r[0] for r in con.execute("SELECT wall_s FROM runs")]
+    solves = [r[0] for r in con.execute("SELECT solve_time FROM runs WHERE solve_time IS NOT NULL")]
+    status = dict(con.execute("SELECT status, count(*) FROM runs GROUP BY status"))
+    con.close()
+    return {"label": label, "elapsed": elapsed, "rate": len(cases) / elapsed, "busy": sum(walls),
+            "median_wall": statistics.median(walls), "median_solve": statistics.median(solves), "status": status}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--no-dask", action="store_true", help="skip the Dask cluster")
+    args = parser.parse_args(argv)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        (folder / "bench.toml").write_text(SUITE)
+        tasks, _ = suites.load_tasks(folder / "bench.toml")
+        cases = sweep.plan_cases(tasks, ["gpm-rpf", "ga"], ["ccp", "links"], [0, 1], {})
+        results = []
+        for workers in (1, 2):
+            pool = sweep.LocalPool(workers)
+            try:
+                results.append(timed(pool, tasks, cases, folder, f"{workers} local"))
+            finally:
+                pool.close()
+        if not args.no_dask:
+            from distributed import LocalCluster
+
+            with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                              dashboard_address=None) as cluster:
+                pool = sweep.DaskPool(cluster.scheduler_address)
+                try:
+                    results.append(timed(pool, tasks, cases, folder, "dask 2 workers"))
+                finally:
+                    pool.close()
+
+    one = results[0]
+    rows = [[r["label"], len(cases), round(r["elapsed"], 2), round(r["rate"], 2), round(r["rate"] / one["rate"], 2),
+             ", ".join(f"{k} {v}" for k, v in sorted(r["status"].items()))] for r in results]
+    print(text_table(["backend", "cases", "wall s", "cases/s", "× 1 local", "rows"], rows))
+    two = results[1]
+    overhead = (one["elapsed"] - one["busy"]) / len(cases)
+    print(f"\n2 local workers: {two['rate'] / one['rate']:.2f}× one (goal ≥ 1.8)")
+    if len(results) > 2:
+        print(f"Dask 2 workers: {results[2]['rate'] / two['rate']:.2f}× the 2-worker local pool (goal ≥ 0.85)")
+    print(f"driver overhead per case (1 worker): {overhead * 1e3:.2f} ms = "
+          f"{overhead / one['median_solve']:.1%} of the median case's solve time "
+          f"({one['median_solve'] * 1e3:.1f} ms; goal ≤ 5 %); median case wall {one['median_wall'] * 1e3:.1f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
