@@ -1,6 +1,6 @@
 """Sweep throughput: one fixed small sweep on 1 and 2 local workers and on a two-worker Dask cluster.
 
-The sweep: 8 generated paper-like tasks × {gpm-rpf, ga} × both modes × seeds 0-1 (48 cases; the task
+The sweep: 8 generated paper-like tasks (the standard suite's first family) × {gpm-rpf, ga} × both modes × seeds 0-1 (48 cases; the task
 feasibility is left out, it is not a case). Each backend starts, runs two warm-up cases, then the timed
 sweep into a fresh database. Prints cases per second, the speed-ups against the goals, and the driver's
 overhead per case (wall time less the workers' busy time, per case, with one worker) against the median
@@ -23,11 +23,14 @@ SUITE = """
 name = "bench"
 seed = 2026
 count = 8
-contour_start_deg = {uniform = [0, 360]}
+contour_start_deg = {uniform = [-15, 35]}
 link_length = {uniform = [0.10, 0.13]}
 obstacle_radius = {uniform = [0.025, 0.035]}
 obstacle_distance = {uniform = [0.55, 0.62]}
 """
+
+# Dask's sampling profiler (every 10 ms) and GIL monitor (every 1 ms) share each worker's GIL with the cases.
+DASK_QUIET = {"distributed.worker.profile.enabled": False, "distributed.admin.system-monitor.gil.enabled": False}
 
 
 def timed(pool, tasks, cases, folder: Path, label: str) -> dict:
@@ -66,9 +69,10 @@ def main(argv=None) -> int:
             finally:
                 pool.close()
         if not args.no_dask:
+            import dask
             from distributed import LocalCluster
 
-            with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+            with dask.config.set(DASK_QUIET), LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                               dashboard_address=None) as cluster:
                 pool = sweep.DaskPool(cluster.scheduler_address)
                 try:
@@ -78,8 +82,10 @@ def main(argv=None) -> int:
 
     one = results[0]
     rows = [[r["label"], len(cases), round(r["elapsed"], 2), round(r["rate"], 2), round(r["rate"] / one["rate"], 2),
+             round(r["median_wall"] * 1e3, 1), round(r["busy"] / r["elapsed"], 2),
              ", ".join(f"{k} {v}" for k, v in sorted(r["status"].items()))] for r in results]
-    print(text_table(["backend", "cases", "wall s", "cases/s", "× 1 local", "rows"], rows))
+    # "busy": the workers' summed case time over the wall time, how many cores the cases really had.
+    print(text_table(["backend", "cases", "wall s", "cases/s", "× 1 local", "median case ms", "busy", "rows"], rows))
     two = results[1]
     overhead = (one["elapsed"] - one["busy"]) / len(cases)
     print(f"\n2 local workers: {two['rate'] / one['rate']:.2f}× one (goal ≥ 1.8)")

@@ -274,7 +274,7 @@ def test_feasibility_is_read_from_the_optimal_runs_when_the_sweep_has_them(suite
     cases = sweep.plan_cases(tasks, ["optimal"], ["ccp", "links"], [0], {})
     pool = RecordingPool()
     out = sweep.run_sweep(tmp_path / "opt.sqlite", tasks, cases, pool, progress=False)
-    assert pool.kinds == ["case"] * 4 and out.feasibility_done == 2
+    assert pool.kinds == ["case"] * 4 and out.feasibility_done == 4
     # The same figures as the feasibility jobs of the serial sweep computed.
     assert tasks_table(tmp_path / "opt.sqlite") == tasks_table(serial_db)
 

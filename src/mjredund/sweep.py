@@ -132,13 +132,13 @@ def _params(method: str, overrides: dict[str, Any]):
     return make_params(method, {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items()})
 
 
-def feasibility_of(arm) -> dict[str, tuple[bool, float | None]]:
+def feasibility_of(arm, modes: Sequence[str] = CLEARANCE_MODES) -> dict[str, tuple[bool, float | None]]:
     """Per clearance mode: whether a path meets the mode's requirement, and the least Σ|Δθ| [rad] of one
     (the optimal method, its figures recomputed like any method's). Four-joint arms only."""
     from mjredund.results import run_method
 
     out = {}
-    for mode in CLEARANCE_MODES:
+    for mode in modes:
         record, _ = run_method(_problem(arm, mode), "optimal")
         ok = bool(record["success"])
         out[mode] = (ok, record["total_joint_displacement"] if ok else None)
@@ -173,7 +173,7 @@ def execute(job: dict[str, Any]) -> dict[str, Any]:
         import_plugins(job.get("plugins", ()))
         arm = _arm(job["task_id"], job["name"], job["model"])
         if job["kind"] == "feasibility":
-            out = {"status": "ok", "feasibility": feasibility_of(arm)}
+            out = {"status": "ok", "feasibility": feasibility_of(arm, [job["mode"]])}
         else:
             from mjredund.results import run_method
 
@@ -423,10 +423,10 @@ class DaskPool:
 class Outcome:
     """What one sweep did: rows written this time, by status, and the planned cases' totals."""
 
-    planned: int
-    skipped: int
-    written: collections.Counter
-    feasibility_done: int = 0
+    planned: int  # cases of the sweep
+    skipped: int  # already in the database
+    written: collections.Counter  # status -> rows written now
+    feasibility_done: int = 0  # (task, mode) feasibilities filled in now
 
 
 def _open(path) -> Any:
@@ -510,37 +510,37 @@ def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate
 
 
 def _fill_feasibility(con, by_id: dict, pool, progress: bool) -> int:
-    """Feasibility and optimum of the four-joint tasks that lack them; how many were filled."""
+    """Feasibility and optimum of the four-joint tasks that lack them, per mode; how many were filled."""
     from tqdm import tqdm
 
-    unknown = [r[0] for r in con.execute("SELECT task_id FROM tasks WHERE n_joints = 4 AND feasible_ccp IS NULL")
-               if r[0] in by_id]
+    unknown = [(tid, mode) for mode in CLEARANCE_MODES
+               for (tid,) in con.execute(f"SELECT task_id FROM tasks WHERE n_joints = 4 AND feasible_{mode} IS NULL")
+               if tid in by_id]
     if not unknown:
         return 0
     # The optimal method's own runs answer it: defaults, no simulation (whose verdict is the motion's), this
     # version — the same record feasibility_of makes.
-    found: dict[str, dict[str, tuple[bool, float | None]]] = collections.defaultdict(dict)
-    for tid, mode, ok, tjd in con.execute(
-            "SELECT task_id, mode, success, total_joint_displacement FROM runs WHERE method = 'optimal' "
-            "AND params = '{}' AND status IN ('ok', 'failed') AND sim_ok IS NULL AND version = ?", (VERSION,)):
-        found[tid][mode] = (bool(ok), tjd if ok else None)
+    found = {(tid, mode): (bool(ok), tjd if ok else None) for tid, mode, ok, tjd in con.execute(
+        "SELECT task_id, mode, success, total_joint_displacement FROM runs WHERE method = 'optimal' "
+        "AND params = '{}' AND status IN ('ok', 'failed') AND sim_ok IS NULL AND version = ?", (VERSION,))}
     filled = 0
     with con:
-        for tid in unknown:
-            if set(found.get(tid, {})) == set(CLEARANCE_MODES):
-                _store_feasibility(con, tid, found[tid])
+        for tid, mode in unknown:
+            if (tid, mode) in found:
+                _store_feasibility(con, tid, {mode: found[tid, mode]})
                 filled += 1
-    jobs = [(tid, {"kind": "feasibility", "task_id": tid, "name": by_id[tid].name, "model": by_id[tid].model})
-            for tid in unknown if set(found.get(tid, {})) != set(CLEARANCE_MODES)]
-    with tqdm(total=len(jobs), desc="feasibility", unit="task", disable=not progress or not jobs,
+    jobs = [(f"{tid}:{mode}", {"kind": "feasibility", "task_id": tid, "mode": mode, "name": by_id[tid].name,
+                               "model": by_id[tid].model}) for tid, mode in unknown if (tid, mode) not in found]
+    with tqdm(total=len(jobs), desc="feasibility", unit="task·mode", disable=not progress or not jobs,
               leave=False) as bar:
-        for tid, out in pool.run(jobs):
+        for key, out in pool.run(jobs):
+            tid, _, mode = key.partition(":")
             if out["status"] == "ok":
                 with con:
                     _store_feasibility(con, tid, out["feasibility"])
                 filled += 1
             else:
-                bar.write(f"feasibility of {by_id[tid].name}: {out['status']}: {out.get('error')}")
+                bar.write(f"feasibility of {by_id[tid].name} ({mode}): {out['status']}: {out.get('error')}")
             bar.update()
     return filled
 
