@@ -549,7 +549,7 @@ def summary_rows(db_path, cases: Sequence[Case]) -> tuple[list[str], list[list[A
     """Per method and mode over the planned cases: counts by status, median Σ|Δθ| of the ok runs [rad]
     and median wall time per run [s]."""
     keys = {c.run_key for c in cases}
-    con = resultsdb.open_existing(db_path)
+    con = _open(db_path)  # read-write: the last connection to close folds the WAL back into the file
     try:
         groups: dict[tuple[str, str], list] = collections.defaultdict(list)
         for row in con.execute("SELECT run_key, method, mode, status, total_joint_displacement, wall_s FROM runs"):
