@@ -228,15 +228,20 @@ def _worker_main(conn, plugins: Sequence[str]) -> None:
 
 
 class _Worker:
+    """One spawned worker process, its pipe, and the jobs sent to it in order (the first is running)."""
+
     def __init__(self, ctx, plugins):
         self.conn, child = ctx.Pipe()
         self.process = ctx.Process(target=_worker_main, args=(child, tuple(plugins)), daemon=True)
         self.process.start()
         child.close()
         self.ready = False
-        self.job: tuple[str, dict] | None = None
-        self.started = 0.0
+        self.jobs: collections.deque[tuple[str, dict]] = collections.deque()
+        self.started = 0.0  # [s] monotonic, when jobs[0] started (as far as the driver can tell)
         self.started_at = ""
+
+    def begin(self) -> None:
+        self.started, self.started_at = time.monotonic(), _now()
 
     def stop(self, kill: bool = False) -> None:
         if not kill and self.process.is_alive():
@@ -253,7 +258,13 @@ class _Worker:
 
 class LocalPool:
     """``workers`` spawned processes (MuJoCo does not survive a fork), each with its own pipe, so that
-    the driver can kill and replace one whose case outlives ``case_timeout`` [s] or that dies."""
+    the driver can kill and replace one whose case outlives ``case_timeout`` [s] or that dies.
+
+    Each worker holds the next job in its pipe while it runs one (``_DEPTH``), so it never waits for the
+    driver between cases; a job's clock starts when the previous result arrives.
+    """
+
+    _DEPTH = 2
 
     def __init__(self, workers: int, plugins: Sequence[str] = (), case_timeout: float | None = None):
         self.description = f"{workers} local worker{'s' if workers != 1 else ''}"
@@ -264,7 +275,10 @@ class LocalPool:
         self._size = workers
         self._workers: list[_Worker] = []  # started by the first run that has jobs
 
-    def _replace(self, w: _Worker) -> None:
+    def _replace(self, w: _Worker, queue: collections.deque) -> None:
+        """Kill ``w`` and start another; the jobs queued behind its running one go back to the queue."""
+        rest = list(w.jobs)[1:]
+        queue.extendleft(reversed(rest))
         w.stop(kill=True)
         self._workers[self._workers.index(w)] = _Worker(self._ctx, self._plugins)
 
@@ -272,24 +286,25 @@ class LocalPool:
         queue = collections.deque(jobs)
         if queue and not self._workers:
             self._workers = [_Worker(self._ctx, self._plugins) for _ in range(min(self._size, len(queue)))]
-        while queue or any(w.job for w in self._workers):
-            for w in self._workers:
-                if w.ready and w.job is None and queue:
-                    w.job = queue.popleft()
-                    w.started, w.started_at = time.monotonic(), _now()
+        while queue or any(w.jobs for w in self._workers):
+            for w in list(self._workers):
+                while w.ready and len(w.jobs) < self._DEPTH and queue:
+                    job = queue.popleft()
                     try:
-                        w.conn.send(w.job)
-                    except OSError:  # died while idle: the job never started, give it to another
-                        queue.appendleft(w.job)
-                        w.job = None
-                        self._replace(w)
+                        w.conn.send(job)
+                    except OSError:  # died: this job never reached it
+                        queue.appendleft(job)
+                        break
+                    if not w.jobs:
+                        w.begin()
+                    w.jobs.append(job)
             waitables = {}
             for w in self._workers:
                 waitables[w.conn] = w
                 waitables[w.process.sentinel] = w
             wait = None
-            if self._timeout is not None and any(w.job for w in self._workers):
-                first = min(w.started for w in self._workers if w.job)
+            if self._timeout is not None and any(w.jobs for w in self._workers):
+                first = min(w.started for w in self._workers if w.jobs)
                 wait = max(0.0, first + self._timeout - time.monotonic())
             done: list[tuple[str, dict]] = []
             for obj in mp.connection.wait(list(waitables), wait):
@@ -306,25 +321,27 @@ class LocalPool:
                     w.ready, self._failed_starts = True, 0
                 elif message is not None:
                     done.append(message)
-                    w.job = None
+                    w.jobs.popleft()
+                    if w.jobs:
+                        w.begin()
                 elif not w.process.is_alive():
                     w.process.join()
-                    if w.job is not None:
-                        done.append((w.job[0], self._lost(w, f"worker process died (exit code {w.process.exitcode})",
-                                                          "error")))
+                    if w.jobs:
+                        done.append((w.jobs[0][0], self._lost(
+                            w, f"worker process died (exit code {w.process.exitcode})", "error")))
                     elif not w.ready:
                         self._failed_starts += 1
                         if self._failed_starts >= _START_FAILURES:
                             raise MjRedundError(f"local worker processes die before they start (exit code "
                                                 f"{w.process.exitcode})")
-                    self._replace(w)
+                    self._replace(w, queue)
             if self._timeout is not None:
                 now = time.monotonic()
                 for w in list(self._workers):
-                    if w.job is not None and now - w.started >= self._timeout:
-                        done.append((w.job[0], self._lost(w, f"case ran past --case-timeout {self._timeout:g} s",
-                                                          "timeout")))
-                        self._replace(w)
+                    if w.jobs and now - w.started >= self._timeout:
+                        done.append((w.jobs[0][0], self._lost(
+                            w, f"case ran past --case-timeout {self._timeout:g} s", "timeout")))
+                        self._replace(w, queue)
             yield from done
 
     def _lost(self, w: _Worker, text: str, status: str) -> dict:
@@ -333,7 +350,7 @@ class LocalPool:
 
     def close(self) -> None:
         for w in self._workers:
-            w.stop(kill=w.job is not None)
+            w.stop(kill=bool(w.jobs))
 
 
 class DaskPool:
