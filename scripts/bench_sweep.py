@@ -1,10 +1,11 @@
 """Sweep throughput: one fixed small sweep on 1 and 2 local workers and on a two-worker Dask cluster.
 
-The sweep: 8 generated paper-like tasks (the standard suite's first family) × {gpm-rpf, ga} × both modes × seeds 0-1 (48 cases; the task
-feasibility is left out, it is not a case). Each backend starts, runs two warm-up cases, then the timed
-sweep into a fresh database. Prints cases per second, the speed-ups against the goals, and the driver's
-overhead per case (wall time less the workers' busy time, per case, with one worker) against the median
-case's solve time. Asserts nothing.
+The sweep: 8 generated paper-like tasks (the standard suite's first family) × {gpm-rpf, ga} × both
+modes × seeds 0-1 (48 cases; the task feasibility is left out, it is not a case). Each backend starts,
+runs two warm-up cases, then the timed sweep into a fresh database, best of ``--repeat``. Prints cases
+per second, the speed-ups against the goals, the median case's wall time (it grows when other processes
+take the cores), how many cores the cases kept busy, and the driver's overhead per case (wall time less
+the worker's busy time, per case, with one worker) against the median case's solve time. Asserts nothing.
 """
 
 from __future__ import annotations
@@ -33,15 +34,20 @@ obstacle_distance = {uniform = [0.55, 0.62]}
 DASK_QUIET = {"distributed.worker.profile.enabled": False, "distributed.admin.system-monitor.gil.enabled": False}
 
 
-def timed(pool, tasks, cases, folder: Path, label: str) -> dict:
-    """Warm the pool up, then run the sweep into a fresh database; the figures of the run."""
+def timed(pool, tasks, cases, folder: Path, label: str, repeat: int) -> dict:
+    """Warm the pool up, then run the sweep into a fresh database ``repeat`` times; the fastest run."""
     warm = [(f"warm{i}", sweep._job(c, next(t for t in tasks if t.task_id == c.task_id), False, 0.05))
             for i, c in enumerate(cases[:2])]
     list(pool.run(warm))
-    db = folder / f"{label.replace(' ', '_')}.sqlite"
-    t0 = time.perf_counter()
-    sweep.run_sweep(db, tasks, cases, pool, progress=False, feasibility=False)
-    elapsed = time.perf_counter() - t0
+    best = None
+    for i in range(repeat):
+        db = folder / f"{label.replace(' ', '_')}-{i}.sqlite"
+        t0 = time.perf_counter()
+        sweep.run_sweep(db, tasks, cases, pool, progress=False, feasibility=False)
+        elapsed = time.perf_counter() - t0
+        if best is None or elapsed < best[0]:
+            best = (elapsed, db)
+    elapsed, db = best
     con = sqlite3.connect(db)
     walls = [r[0] for r in con.execute("SELECT wall_s FROM runs")]
     solves = [r[0] for r in con.execute("SELECT solve_time FROM runs WHERE solve_time IS NOT NULL")]
@@ -54,6 +60,7 @@ def timed(pool, tasks, cases, folder: Path, label: str) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--no-dask", action="store_true", help="skip the Dask cluster")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per backend; the fastest counts (default: 3)")
     args = parser.parse_args(argv)
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -65,18 +72,18 @@ def main(argv=None) -> int:
         for workers in (1, 2):
             pool = sweep.LocalPool(workers)
             try:
-                results.append(timed(pool, tasks, cases, folder, f"{workers} local"))
+                results.append(timed(pool, tasks, cases, folder, f"{workers} local", args.repeat))
             finally:
                 pool.close()
         if not args.no_dask:
             import dask
             from distributed import LocalCluster
 
-            with dask.config.set(DASK_QUIET), LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                              dashboard_address=None) as cluster:
+            with dask.config.set(DASK_QUIET), LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                                           host="127.0.0.1", dashboard_address=None) as cluster:
                 pool = sweep.DaskPool(cluster.scheduler_address)
                 try:
-                    results.append(timed(pool, tasks, cases, folder, "dask 2 workers"))
+                    results.append(timed(pool, tasks, cases, folder, "dask 2 workers", args.repeat))
                 finally:
                     pool.close()
 
