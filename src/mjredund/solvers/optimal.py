@@ -1,9 +1,13 @@
 """The globally least total joint displacement path: dynamic programming on the self-motion curves.
 
-Beyond the paper (issue 6). Every step's configurations that meet the pose exactly form a curve,
-parameterised by θ1 and the elbow branch (:mod:`mjredund.selfmotion`). A dynamic programme over a grid of
-θ1 on both branches, infeasible nodes dropped and every joint limited to MAX_JOINT_STEP per step, finds
-the path from θ0 of least Σ_k Σ_i |θ_i(k) − θ_i(k−1)|: the global optimum up to the discretisation.
+Beyond the paper. Every step's configurations that meet the pose exactly form a curve, parameterised by
+θ1 and the elbow branch (:mod:`mjredund.selfmotion`). A dynamic programme over a grid of θ1 on both
+branches, nodes that break the clearance mode's requirement dropped and every joint limited to
+MAX_JOINT_STEP per step, finds the path from θ0 of least Σ_k Σ_i |θ_i(k) − θ_i(k−1)|: the global
+optimum up to the discretisation.
+The requirement a node must meet is the mode's whole one: ccp, every CCP ≥ d0 and links 1..n−1 clear of
+the obstacle (> LINK_TOUCH_MARGIN); links, links 1..n−1 ≥ d0. Its margin, the least of (distance − what
+it must keep) over those guards, is ≥ 0 exactly when the node is allowed.
 A pure grid would be biased: the least L1 move between two poses holds one joint still (or rides the
 clearance boundary), which a grid can only approximate, paying up to a cell's worth of motion at every
 step. So besides its nodes the programme keeps exact off-grid states: the points that hold a joint of a
@@ -12,6 +16,9 @@ The refinement re-runs the same programme in a tube of θ1 around the path with 
 ``refine_tol``; the tube contains the path, so the cost never rises, and since the whole path moves at
 once (not one step at a time) the L1 cost's kinks do not stall it. Every configuration is computed in
 closed form, so the pose is met to rounding error (~1e-15).
+The programme itself (a loop over steps, states and transitions) is compiled with numba: the section at
+the bottom of this file mirrors selfmotion's closed forms and clearance's distances for one
+configuration at a time (tests/test_optimal.py holds them to the numpy originals).
 """
 
 from __future__ import annotations
@@ -21,22 +28,26 @@ import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numba import njit
 
 from mjredund import clearance, selfmotion
 from mjredund.errors import ParameterError
-from mjredund.solvers.base import Problem, Result
+from mjredund.solvers.base import TOOL_CLEARANCE, Problem, Result
 from mjredund.task import MAX_JOINT_STEP
 
-TOOL_MIN_CLEARANCE = -5e-4  # [m] the tool rides on the contour; it may not sink deeper (SPEC §3)
-_TUBE_SHRINK = 4.0  # each refinement level divides the θ1 spacing by this
+# [m] ccp mode: how far links 1..n−1 must stay off the obstacle for "not touching". Above 0 because the
+# executed motion runs between the references: the interpolated joint path sags towards the obstacle
+# by ~10 µm over a 3° contour step where a link rides on it, and the servos track to ~2 µm.
+LINK_TOUCH_MARGIN = 5e-5
+_TUBE_SHRINK = 8.0  # each refinement level divides the θ1 spacing by this
 _MIN_GAIN = 1e-9  # [rad] a pass that gains less ends its level
 _MAX_PASSES = 30  # re-centred tube programmes per refinement level, at most
 _TUBE_SUBSLOTS = 4  # off-grid slots per tube cell
 _FOLD_SIN = math.sin(math.radians(30.0))  # |sin θ3| below which a tube holds both branches' nodes
-_RANKS = 4  # arrivals per slot whose clearance is checked
 _LIMIT_SLACK = 1e-12  # [rad] so that a grid move of exactly MAX_JOINT_STEP counts as allowed
-# Boundary points stay this far inside [m], so that rounding in a recomputation cannot push them out.
-_BOUNDARY_MARGIN = 1e-12
+# Every state of the programme (node, hold or boundary point) keeps at least this margin [m], so that
+# rounding in a recomputation (numpy's, MuJoCo's) cannot push it out.
+_INSIDE = 1e-12
 _BISECTIONS = 40  # a 10° cell halved 40 times: 2e-13 rad from the clearance boundary
 
 
@@ -48,15 +59,17 @@ class OptimalParams:
         grid move fits in MAX_JOINT_STEP.
     subslots: off-grid states kept per grid cell (their θ1 resolution is 2π / (grid · subslots)).
     refine: whether to refine the grid optimum continuously (the tube programmes).
-    refine_tol: finest θ1 spacing of the refinement [rad], below the first tube's (π / grid).
+    refine_tol: finest θ1 spacing of the refinement [rad], below the first tube's (π / grid). At 1e-9
+        the refined cost is the same from grids of 45, 90 and 180 nodes to ~1e-8 rad; at 1e-6 it still
+        differs by ~5e-6 rad.
     tube: tube half-width in nodes; a level of spacing s spans ±tube · s around the path, and the
-        next level's spacing is s / 4.
+        next level's spacing is s / 8.
     """
 
     grid: int = 90
     subslots: int = 16
     refine: bool = True
-    refine_tol: float = 1e-6
+    refine_tol: float = 1e-9
     tube: int = 8
 
     def __post_init__(self):
@@ -93,224 +106,71 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def _angle_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """|a − b| the shorter way round, for angles in [−π, π)."""
-    diff = np.abs(a - b)
-    return np.minimum(diff, 2 * np.pi - diff)
+@dataclass(frozen=True, eq=False)
+class _Task:
+    """The problem as the compiled programme reads it (arrays only).
 
-
-def _margin(problem: Problem, q: np.ndarray, reachable: np.ndarray) -> np.ndarray:
-    """Least guarded distance less d0 [m] (≥ 0: the clearance constraint holds); NaN if unreachable."""
-    safe = np.where(reachable[..., None], q, 0.0)
-    return np.where(reachable, problem.distances(safe).min(axis=-1) - problem.d0, np.nan)
-
-
-def _feasible(problem: Problem, q: np.ndarray, reachable: np.ndarray) -> np.ndarray:
-    """Nodes that meet the clearance mode's constraint. (The tool's clearance depends on the pose
-    alone, so it is checked once, on the path.)"""
-    with np.errstate(invalid="ignore"):
-        return _margin(problem, q, reachable) >= 0.0
-
-
-@dataclass(frozen=True)
-class _Layout:
-    """Where the θ1 nodes of every step lie: ``origin[k] + spacing · j``, j = 0 … nodes − 1, on both
-    branches. ``cyclic``: the nodes go once round (the global grid), and a state reaches the nodes
-    within ``band`` of its own; otherwise (a tube) it may reach them all."""
-
-    origin: np.ndarray  # (K,) [rad]
-    spacing: float  # [rad]
-    nodes: int
-    subslots: int
-    cyclic: bool
-    band: int = 0
-
-    @property
-    def slots(self) -> int:
-        """Off-grid slots per branch."""
-        return self.nodes * self.subslots if self.cyclic else (self.nodes - 1) * self.subslots + 1
-
-    def slot(self, k: int, theta1: np.ndarray, elbow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Off-grid slot (branch-major) nearest each θ1 at step k, and whether it exists."""
-        j = np.rint((theta1 - self.origin[k]) * (self.subslots / self.spacing)).astype(np.intp)
-        if self.cyclic:
-            j %= self.slots
-            inside = np.ones(j.shape, dtype=bool)
-        else:
-            inside = (j >= 0) & (j < self.slots)
-        return np.where(elbow > 0, 0, self.slots) + np.clip(j, 0, self.slots - 1), inside
-
-
-def _boundary_nodes(problem: Problem, theta1: np.ndarray, margin: np.ndarray, cyclic: bool
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points on the clearance boundary between neighbouring nodes, on its feasible side
-    (within _BISECTIONS halvings of a cell): where a path rides the obstacle it runs along them.
-
-    ``theta1 (K, G)`` the nodes, ``margin (K, 2, G)`` their margins per branch. Returns the step
-    (0-based), θ1 and elbow of each point, ``(E,)``.
+    geometry: l1..l4, base x, y [m], base yaw [rad], obstacle centre x, y and radius [m], ``(10,)``;
+    ccp_links, ccp_offsets ``(c,)``: the CCPs guarded (none in links mode) and ccp_need [m] each must
+    keep; caps ``(3, n − 1)``: capsule start, end and radius [m] of links 1..n−1, and link_need [m]
+    each must keep; wrists ``(K, 3)``: for steps 1 … K the wrist point (the last joint) relative to the
+    base [m] and the tool angle φ [rad], which fix the step's self-motion curve.
     """
-    nxt = np.roll(margin, -1, axis=2)
-    with np.errstate(invalid="ignore"):
-        cross = (margin >= _BOUNDARY_MARGIN) != (nxt >= _BOUNDARY_MARGIN)
-    cross &= np.isfinite(margin) & np.isfinite(nxt)
-    if not cyclic:
-        cross[..., -1] = False
-    k, b, j = np.nonzero(cross)
-    elbow = np.array(selfmotion.BRANCHES)[b]
-    spacing = theta1[0, 1] - theta1[0, 0]
-    first_in = margin[k, b, j] >= _BOUNDARY_MARGIN
-    inside = np.where(first_in, theta1[k, j], theta1[k, j] + spacing)  # the feasible end
-    outside = np.where(first_in, theta1[k, j] + spacing, theta1[k, j])
-    refs = problem.references[1:][k]
-    for _ in range(_BISECTIONS if k.size else 0):
-        mid = 0.5 * (inside + outside)
-        q, reach = selfmotion.configurations(problem.arm, refs, mid, elbow)
-        with np.errstate(invalid="ignore"):
-            ok = _margin(problem, q, reach) >= _BOUNDARY_MARGIN
-        inside, outside = np.where(ok, mid, inside), np.where(ok, outside, mid)
-    return k, inside, elbow
+
+    geometry: np.ndarray
+    ccp_links: np.ndarray
+    ccp_offsets: np.ndarray
+    ccp_need: float
+    caps: np.ndarray
+    link_need: float
+    wrists: np.ndarray
+    home: np.ndarray
+
+    @classmethod
+    def of(cls, problem: Problem) -> _Task:
+        arm = problem.arm
+        geometry = np.array([*arm.lengths, *arm.base, arm.base_yaw, *arm.obstacle_centre, arm.obstacle_radius])
+        guarded = slice(0, arm.n - 1)
+        caps = np.stack([arm.capsule_start[guarded], arm.capsule_end[guarded], arm.capsule_radius[guarded]])
+        if problem.clearance == "ccp":
+            ccp_links, ccp_offsets = arm.ccp_links.astype(np.int64), arm.ccp_offsets.astype(float)
+            ccp_need, link_need = problem.d0, LINK_TOUCH_MARGIN
+        else:
+            ccp_links, ccp_offsets = np.zeros(0, np.int64), np.zeros(0)
+            ccp_need, link_need = 0.0, problem.d0
+        refs = problem.references[1:]
+        wrists = np.column_stack([selfmotion.wrist_points(arm, refs) - arm.base, refs[:, 2]])
+        return cls(geometry, ccp_links, ccp_offsets, float(ccp_need), np.ascontiguousarray(caps),
+                   float(link_need), np.ascontiguousarray(wrists), arm.home.astype(float))
+
+    def margin(self, q: np.ndarray) -> np.ndarray:
+        """The requirement's margin [m] at configurations ``(P, 4)``, ``(P,)``: ≥ 0 where it holds."""
+        q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
+        return _margins(self.geometry, self.ccp_links, self.ccp_offsets, self.ccp_need, self.caps,
+                        self.link_need, q)
 
 
-def _programme(problem: Problem, layout: _Layout, keep: np.ndarray | None = None,
-               allow: np.ndarray | None = None):
-    """The dynamic programme over the nodes of ``layout`` with exact off-grid states beside them.
+def _programme(task: _Task, origin: np.ndarray, spacing: float, nodes: int, subslots: int, cyclic: bool,
+               band: int = 0, allow: np.ndarray | None = None, keep: np.ndarray | None = None):
+    """The dynamic programme over θ1 nodes ``origin[k] + spacing · j``, j = 0 … nodes − 1, on both
+    branches, with exact off-grid states beside them (:func:`_dp`).
 
-    A state reaches the nodes of the next step (within the band), the clearance-boundary points, and
-    the off-grid points that hold one of its joints still: the least L1 move between two poses holds a
-    joint, and a pure grid would charge each such step up to a cell's worth of extra motion, which
-    biases the choice of path. Each node keeps its own state; each off-grid slot (``subslots`` per cell)
-    keeps the cheapest arrival nearest it, so every path through the nodes stays available.
-    ``allow (K, 2·nodes)`` limits the nodes used; ``keep`` marks nodes to hold feasible whatever the
-    rounding (the tube's current path).
+    ``cyclic``: the nodes go once round (the global grid) and a state reaches the nodes within ``band``
+    of its own; otherwise (a tube) it may reach them all. ``allow (K, 2·nodes)`` limits the nodes used;
+    ``keep`` marks nodes to hold feasible whatever the rounding (the tube's current path).
     Returns θ1 ``(k,)`` and elbow ``(k,)`` of the best path over the steps reached, its cost as the
     programme accumulated it [rad], and the first step with no reachable state (or None).
     """
-    arm = problem.arm
-    limit = MAX_JOINT_STEP + _LIMIT_SLACK
-    steps, g = len(layout.origin), layout.nodes
-    elbows = np.array(selfmotion.BRANCHES)
-    refs = problem.references[1:]
-    theta_nodes = layout.origin[:, None] + layout.spacing * np.arange(g)[None, :]  # (K, G)
-    q_nodes, reach = selfmotion.configurations(arm, refs[:, None, None, :], theta_nodes[:, None, :],
-                                               elbows[None, :, None])
-    margin = _margin(problem, q_nodes, reach)  # (K, 2, G)
-    with np.errstate(invalid="ignore"):
-        feas = (margin >= 0).reshape(steps, 2 * g)
-    if allow is not None:
-        feas &= allow
-    if keep is not None:
-        feas |= keep
-    q_nodes = _wrap(q_nodes).reshape(steps, 2 * g, -1)  # node b·G + j
-    theta_flat, elbow_flat = np.tile(theta_nodes, 2), np.repeat(elbows, g)
-    bk, bt, be = _boundary_nodes(problem, theta_nodes, margin, layout.cyclic)
-    bq = _wrap(selfmotion.configurations(arm, refs[bk], bt, be)[0])
-    n_nodes, n_slots = 2 * g, 2 * layout.slots
-    offsets = np.arange(-layout.band, layout.band + 1)
-    fine_offsets = np.arange(-layout.band * layout.subslots, layout.band * layout.subslots + 1)
-
-    def candidates(k, theta_to, elbow_to):
-        """Previous states that may lead to the given points: the band (cyclic) or all live ones."""
-        if not layout.cyclic:
-            live = np.flatnonzero(np.isfinite(value))
-            return np.broadcast_to(live, (len(theta_to), live.size))
-        j = np.rint((theta_to - layout.origin[k - 1]) / layout.spacing).astype(np.intp)
-        j = (j[:, None] - offsets[None, :]) % g
-        jf = layout.slot(k - 1, theta_to, np.ones_like(theta_to))[0]
-        jf = (jf[:, None] - fine_offsets[None, :]) % layout.slots
-        extra = np.arange(n_nodes + n_slots, len(value))
-        return np.concatenate([j, j + g, n_nodes + jf, n_nodes + layout.slots + jf,
-                               np.broadcast_to(extra, (len(theta_to), extra.size))], axis=1)
-
-    def best_from(k, q_to, theta_to, elbow_to):
-        cand = candidates(k, theta_to, elbow_to)
-        diff = _angle_distance(q_to[:, None, :], q_state[cand])
-        with np.errstate(invalid="ignore"):
-            total = value[cand] + np.where(diff.max(axis=-1) <= limit, diff.sum(axis=-1), np.inf)
-        rows = np.arange(len(q_to))
-        if not cand.shape[1]:
-            return np.full(len(q_to), np.inf), np.zeros(len(q_to), dtype=np.intp)
-        best = np.argmin(total, axis=1)
-        return total[rows, best], cand[rows, best]
-
-    # States: cost to come, θ1, elbow and wrapped configuration; nodes, then off-grid slots, then the
-    # step's boundary points. At k = 0 the only state is θ0.
-    value, q_state = np.zeros(1), _wrap(arm.home)[None, :]
-    value = np.concatenate([np.full(n_nodes + n_slots, np.inf), value])
-    q_state = np.concatenate([np.full((n_nodes + n_slots, arm.n), np.nan), q_state])
-    history = []
-    for k in range(steps):
-        at = bk == k
-        size = n_nodes + n_slots + int(at.sum())
-        new_value = np.full(size, np.inf)
-        back = np.zeros(size, dtype=np.intp)
-        new_theta = np.concatenate([theta_flat[k], np.full(n_slots, np.nan), bt[at]])
-        new_elbow = np.concatenate([elbow_flat, np.ones(n_slots), be[at]])
-        new_q = np.concatenate([q_nodes[k], np.full((n_slots, arm.n), np.nan), bq[at]])
-        rows = np.flatnonzero(feas[k])
-        new_value[rows], back[rows] = best_from(k, q_nodes[k, rows], theta_flat[k, rows], elbow_flat[rows])
-        tail = slice(n_nodes + n_slots, size)
-        new_value[tail], back[tail] = best_from(k, bq[at], bt[at], be[at])
-        _hold_arrivals(problem, layout, k, value, q_state,
-                       (new_value, back, new_theta, new_elbow, new_q), n_nodes)
-        if not np.isfinite(new_value).any():
-            break
-        history.append((new_theta, new_elbow, back))
-        value, q_state = new_value, new_q
-    failed = None if len(history) == steps else len(history) + 1
-    idx = np.empty(len(history), dtype=np.intp)
-    cost = 0.0
-    if history:
-        idx[-1] = int(np.argmin(value))
-        cost = float(value[idx[-1]])
-    for k in range(len(history) - 1, 0, -1):
-        idx[k - 1] = history[k][2][idx[k]]
-    theta1 = np.array([history[k][0][idx[k]] for k in range(len(history))])
-    elbow = np.array([history[k][1][idx[k]] for k in range(len(history))])
-    return theta1, elbow, cost, failed
-
-
-def _hold_arrivals(problem: Problem, layout: _Layout, k: int, value: np.ndarray, q_state: np.ndarray,
-                   new: tuple, n_nodes: int) -> None:
-    """Put into the off-grid slots of step k the cheapest feasible arrivals that hold a joint still.
-
-    Feasibility is checked lazily: only the few cheapest arrivals per slot (_RANKS) are examined.
-    """
-    arm = problem.arm
-    limit = MAX_JOINT_STEP + _LIMIT_SLACK
-    new_value, back, new_theta, new_elbow, new_q = new
-    ref = problem.references[1 + k]
-    live = np.flatnonzero(np.isfinite(value))
-    parts = []
-    for joint in range(arm.n):
-        t1, el = selfmotion.holding(arm, ref, joint, q_state[live, joint])
-        parts.append((t1.ravel(), el.ravel(), np.repeat(live, 2)))
-    t1, el, src = (np.concatenate(p) for p in zip(*parts, strict=True))
-    real = np.isfinite(t1)
-    t1, el, src = t1[real], el[real], src[real]
-    q_new, reach = selfmotion.configurations(arm, ref, t1, el)
-    q_new = _wrap(q_new)
-    diff = _angle_distance(q_new, q_state[src])
-    with np.errstate(invalid="ignore"):
-        ok = reach & (diff.max(axis=-1) <= limit)
-    dest, inside = layout.slot(k, t1, el)
-    ok &= inside
-    if not ok.any():
-        return
-    t1, el, src, q_new, dest = t1[ok], el[ok], src[ok], q_new[ok], dest[ok]
-    tot = value[src] + diff[ok].sum(axis=-1)
-    order = np.lexsort((tot, dest))
-    d_sorted = dest[order]
-    start = np.r_[True, d_sorted[1:] != d_sorted[:-1]]
-    group_start = np.flatnonzero(start)[np.cumsum(start) - 1]
-    rank = np.arange(order.size) - group_start
-    look = order[rank < _RANKS]
-    good = _feasible(problem, q_new[look], np.ones(look.size, dtype=bool))
-    look = look[good]  # still sorted by (slot, cost): the first of each slot is its cheapest
-    d = dest[look]
-    first = look[np.r_[True, d[1:] != d[:-1]]] if look.size else look
-    slot = n_nodes + dest[first]
-    new_value[slot], back[slot], new_q[slot] = tot[first], src[first], q_new[first]
-    new_theta[slot], new_elbow[slot] = t1[first], el[first]
+    steps = len(task.wrists)
+    allow = np.ones((steps, 2 * nodes), bool) if allow is None else allow
+    keep = np.zeros((steps, 2 * nodes), bool) if keep is None else keep
+    theta1, elbow, cost, reached = _dp(
+        task.geometry, task.ccp_links, task.ccp_offsets, task.ccp_need, task.caps, task.link_need, task.wrists,
+        task.home, np.ascontiguousarray(origin, dtype=float), float(spacing), int(nodes), int(subslots),
+        bool(cyclic), int(band), np.ascontiguousarray(allow), np.ascontiguousarray(keep),
+        MAX_JOINT_STEP + _LIMIT_SLACK, _INSIDE, _BISECTIONS)
+    failed = None if reached == steps else reached + 1
+    return theta1, elbow, float(cost), failed
 
 
 def _unwrap_path(home: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -327,21 +187,17 @@ def _cost(path: np.ndarray) -> float:
     return float(np.abs(np.diff(path, axis=0)).sum())
 
 
-def _grid_programme(problem: Problem, params: OptimalParams):
+def _grid_programme(problem: Problem, task: _Task, params: OptimalParams):
     """The programme on the global θ1 grid (centred on θ0's θ1), band |Δθ1| ≤ MAX_JOINT_STEP."""
     spacing = 2 * math.pi / params.grid
-    layout = _Layout(origin=np.full(problem.steps, problem.arm.home[0]), spacing=spacing,
-                     nodes=params.grid, subslots=params.subslots, cyclic=True,
-                     band=int(math.floor(MAX_JOINT_STEP / spacing + 1e-9)))
-    return _programme(problem, layout)
+    return _programme(task, np.full(problem.steps, problem.arm.home[0]), spacing, params.grid, params.subslots,
+                      True, band=int(math.floor(MAX_JOINT_STEP / spacing + 1e-9)))
 
 
-def _tube_programme(problem: Problem, theta1: np.ndarray, elbow: np.ndarray, spacing: float,
+def _tube_programme(problem: Problem, task: _Task, theta1: np.ndarray, elbow: np.ndarray, spacing: float,
                     half: int, subslots: int) -> tuple[np.ndarray, np.ndarray, float]:
     """The programme in a tube ``theta1 ± half · spacing`` around a path, all transitions; its nodes
     include the path, so the result is never worse. Returns the new θ1 and elbow ``(K,)`` and cost."""
-    layout = _Layout(origin=theta1 - half * spacing, spacing=spacing, nodes=2 * half + 1,
-                     subslots=subslots, cyclic=False)
     steps, own = np.arange(len(theta1)), np.where(elbow > 0, 0, 1)
     keep = np.zeros((len(theta1), 2, 2 * half + 1), dtype=bool)
     keep[steps, own, half] = True
@@ -349,8 +205,9 @@ def _tube_programme(problem: Problem, theta1: np.ndarray, elbow: np.ndarray, spa
     q, _ = selfmotion.configurations(problem.arm, problem.references[1:], theta1, elbow)
     allow = np.ones_like(keep)
     allow[steps, 1 - own, :] = (np.abs(np.sin(q[:, 2])) < _FOLD_SIN)[:, None]
-    theta_new, elbow_new, cost, failed = _programme(problem, layout, keep.reshape(len(theta1), -1),
-                                                    allow.reshape(len(theta1), -1))
+    theta_new, elbow_new, cost, failed = _programme(task, theta1 - half * spacing, spacing, 2 * half + 1,
+                                                    subslots, False, allow=allow.reshape(len(theta1), -1),
+                                                    keep=keep.reshape(len(theta1), -1))
     if failed is not None:  # the tube holds the path itself, so this would be a bug
         raise RuntimeError(f"tube programme lost the path at step {failed}")
     return theta_new, elbow_new, cost
@@ -361,39 +218,46 @@ def _path(problem: Problem, theta1: np.ndarray, elbow: np.ndarray) -> np.ndarray
     return _unwrap_path(problem.arm.home, q)
 
 
+def _requirement(problem: Problem) -> str:
+    if problem.clearance == "ccp":
+        return (f"every CCP {problem.d0 * 1e3:g} mm and links 1-{problem.arm.n - 1} "
+                f"{LINK_TOUCH_MARGIN * 1e3:g} mm clear of the obstacle")
+    return f"links 1-{problem.arm.n - 1} {problem.d0 * 1e3:g} mm clear of the obstacle"
+
+
 def plan(problem: Problem, params: OptimalParams | None = None) -> Plan:
     """The least-displacement path from θ0 through every reference, with its cost and refinement."""
     params = OptimalParams() if params is None else params
     selfmotion.check_one_redundancy(problem.arm)
-    theta1, elbow, grid_cost, failed = _grid_programme(problem, params)
+    task = _Task.of(problem)
+    theta1, elbow, grid_cost, failed = _grid_programme(problem, task, params)
     path = _path(problem, theta1, elbow)
     if failed is not None:
         return Plan(path, grid_cost, grid_cost, 0, failed,
-                    f"step {failed}: no configuration meets the pose and the {problem.clearance} clearance "
-                    f"within {math.degrees(MAX_JOINT_STEP):g}° per joint of any path that reaches step "
-                    f"{failed - 1} (θ1 grid {params.grid})")
+                    f"step {failed}: no configuration meets the pose with {_requirement(problem)} within "
+                    f"{math.degrees(MAX_JOINT_STEP):g}° per joint of any path that reaches step {failed - 1} "
+                    f"(θ1 grid {params.grid})")
     tool = clearance.link_distances(problem.arm, path[1:])[:, -1]  # the same for any path: the pose fixes it
-    if np.any(tool < TOOL_MIN_CLEARANCE):
-        k = int(np.argmax(tool < TOOL_MIN_CLEARANCE)) + 1
+    if np.any(tool < TOOL_CLEARANCE):
+        k = int(np.argmax(tool < TOOL_CLEARANCE)) + 1
         return Plan(path[:k], _cost(path[:k]), grid_cost, 0, k,
                     f"step {k}: the pose puts the tool {-tool[k - 1] * 1e3:.2f} mm into the obstacle "
-                    f"(at most {-TOOL_MIN_CLEARANCE * 1e3:g} mm)")
+                    f"(at most {-TOOL_CLEARANCE * 1e3:g} mm)")
     passes = 0
     cost = grid_cost
     spacing = math.pi / params.grid  # the first tube: half the grid spacing
     while params.refine and spacing >= params.refine_tol:
         for _ in range(_MAX_PASSES):
             passes += 1
-            theta1_new, elbow_new, cost_new = _tube_programme(problem, theta1, elbow, spacing,
+            theta1_new, elbow_new, cost_new = _tube_programme(problem, task, theta1, elbow, spacing,
                                                               params.tube, _TUBE_SUBSLOTS)
             gain = cost - cost_new
             if gain > 0:
                 theta1, elbow, cost = theta1_new, elbow_new, cost_new
-                path = _path(problem, theta1, elbow)
             if gain < _MIN_GAIN:
                 break
         spacing /= _TUBE_SHRINK
-    return Plan(path, cost, grid_cost, passes)
+    return Plan(_path(problem, theta1, elbow), cost, grid_cost, passes)
 
 
 def solve(problem: Problem, params: OptimalParams | None = None, rng: np.random.Generator | None = None
@@ -412,3 +276,336 @@ def solve(problem: Problem, params: OptimalParams | None = None, rng: np.random.
     iterations = np.full(steps_done, 1 + out.passes)
     return Result("optimal", out.q, out.failed_step is None, out.message, iterations, times,
                   asdict(params), failed_step=out.failed_step)
+
+
+# --- compiled inner loops (moves into the shared kernel module) ------------------------------------
+# One configuration at a time, mirroring selfmotion.configurations / selfmotion.holding and
+# clearance.ccp_distances / clearance.link_distances (same formulas; equal to rounding, which the
+# boundary margin absorbs). ``geometry`` is _Task.geometry.
+
+_TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True)
+def _wrap1(a):
+    """An angle folded into [−π, π] [rad] (floor rather than Python's %, which costs 5× as much here)."""
+    a += math.pi
+    return a - _TWO_PI * math.floor(a / _TWO_PI) - math.pi
+
+
+@njit(cache=True)
+def _configuration(geometry, wrist, theta1, elbow, out):
+    """selfmotion.configurations for one θ1 and branch at a step's ``wrist`` (_Task.wrists): writes θ
+    wrapped to [−π, π) into ``out (4,)``; False if the pose is out of reach there."""
+    l1, l2, l3 = geometry[0], geometry[1], geometry[2]
+    rx, ry, phi = wrist[0], wrist[1], wrist[2]
+    s1 = geometry[6] + theta1
+    dx = rx - l1 * math.cos(s1)
+    dy = ry - l1 * math.sin(s1)
+    cos3 = (dx * dx + dy * dy - l2 * l2 - l3 * l3) / (2.0 * l2 * l3)
+    if not abs(cos3) <= 1.0:
+        return False
+    q3 = elbow * math.acos(cos3)
+    # s2 = atan2(dy, dx) − atan2(l3 sin q3, l2 + l3 cos q3) as one atan2; sin q3 = ±√((1 − c)(1 + c)).
+    a, b = l2 + l3 * cos3, l3 * elbow * math.sqrt((1.0 - cos3) * (1.0 + cos3))
+    s2 = math.atan2(dy * a - dx * b, dx * a + dy * b)
+    out[0] = _wrap1(theta1)
+    out[1] = _wrap1(s2 - s1)
+    out[2] = q3  # in [−π, π] already
+    out[3] = _wrap1(phi - (s2 + q3))
+    return True
+
+
+@njit(cache=True)
+def _margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, q):
+    """The requirement's margin [m] at ``q (4,)``: min over the guarded CCPs of (distance − ccp_need) and
+    over links 1..n−1 of (capsule surface distance − link_need); ≥ 0 where the requirement holds."""
+    cx, cy, radius = geometry[7], geometry[8], geometry[9]
+    x, y, s = geometry[4], geometry[5], geometry[6]
+    out = math.inf
+    for i in range(4):  # link i from joint (x, y) along (c, sn)
+        s += q[i]
+        c, sn = math.cos(s), math.sin(s)
+        for j in range(len(ccp_links)):
+            if ccp_links[j] == i:
+                ex = x + ccp_offsets[j] * c - cx
+                ey = y + ccp_offsets[j] * sn - cy
+                out = min(out, math.sqrt(ex * ex + ey * ey) - radius - ccp_need)
+        if i < caps.shape[1]:
+            t = min(max((cx - x) * c + (cy - y) * sn, caps[0, i]), caps[1, i])
+            ex = x + t * c - cx
+            ey = y + t * sn - cy
+            out = min(out, math.sqrt(ex * ex + ey * ey) - caps[2, i] - radius - link_need)
+        x += geometry[i] * c
+        y += geometry[i] * sn
+    return out
+
+
+@njit(cache=True)
+def _margins(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, q):
+    """:func:`_margin` of every row of ``q (P, 4)``, ``(P,)`` [m]."""
+    out = np.empty(len(q))
+    for p in range(len(q)):
+        out[p] = _margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, q[p])
+    return out
+
+
+@njit(cache=True)
+def _circle_angles(ax, ay, radius_a, radius_b):
+    """selfmotion._circle_angles: whether circle A meets circle B (centred (ax, ay) from A's centre), and
+    the directions of the two meets from A's centre."""
+    dist = math.sqrt(ax * ax + ay * ay)
+    cos_a = (radius_a * radius_a + dist * dist - radius_b * radius_b) / (2.0 * radius_a * dist)
+    if not abs(cos_a) <= 1.0:
+        return False, 0.0, 0.0
+    half = math.acos(cos_a)
+    base = math.atan2(ay, ax)
+    return True, base + half, base - half
+
+
+@njit(cache=True)
+def _near(theta1, near, limit):
+    """Whether θ1 is within ``limit`` of the wrapped angle ``near`` the shorter way round."""
+    d = abs(_wrap1(theta1) - near)
+    return min(d, _TWO_PI - d) <= limit
+
+
+@njit(cache=True)
+def _holding(geometry, wrist, joint, value, near, limit, theta1, elbow):
+    """selfmotion.holding for one value at a step's ``wrist`` (_Task.wrists), keeping only the points
+    whose θ1 is within ``limit`` of ``near`` (the others cannot be a step's move): θ1 and elbow of the
+    (up to 2) curve points whose joint ``joint`` is ``value`` into ``theta1, elbow (2,)``; returns how
+    many there are."""
+    l1, l2, l3 = geometry[0], geometry[1], geometry[2]
+    wx, wy, phi = wrist[0], wrist[1], wrist[2]
+    yaw = geometry[6]
+    if joint == 0:
+        if not _near(value, near, limit):
+            return 0
+        theta1[0], theta1[1] = value, value
+        elbow[0], elbow[1] = 1.0, -1.0
+        return 2
+    count = 0
+    if joint == 2:  # the elbow fixes the distance from joint 2 to the wrist
+        reach = math.sqrt(l2 * l2 + l3 * l3 + 2.0 * l2 * l3 * math.cos(value))
+        ok, a0, a1 = _circle_angles(wx, wy, l1, reach)
+        if not ok:
+            return 0
+        e = 1.0 if math.sin(value) >= 0.0 else -1.0
+        for m in range(2):
+            t1 = (a0 if m == 0 else a1) - yaw
+            if _near(t1, near, limit):
+                theta1[count], elbow[count] = t1, e
+                count += 1
+        return count
+    if joint == 1:  # θ2 fixes the triangle base - joint 2 - joint 3
+        ux, uy = l1 + l2 * math.cos(value), l2 * math.sin(value)
+        radius = math.sqrt(ux * ux + uy * uy)
+        ok, a0, a1 = _circle_angles(wx, wy, radius, l3)
+        if not ok:
+            return 0
+        turn = math.atan2(uy, ux)
+        for m in range(2):
+            a = a0 if m == 0 else a1
+            s1 = a - turn
+            if not _near(s1 - yaw, near, limit):
+                continue
+            s3 = math.atan2(wy - radius * math.sin(a), wx - radius * math.cos(a))
+            q3 = (s3 - (s1 + value) + math.pi) % _TWO_PI - math.pi
+            theta1[count], elbow[count] = s1 - yaw, 1.0 if q3 >= 0.0 else -1.0
+            count += 1
+        return count
+    # joint 3: θ4 fixes link 3's direction, hence joint 3
+    s3 = phi - value
+    p3x, p3y = wx - l3 * math.cos(s3), wy - l3 * math.sin(s3)
+    ok, a0, a1 = _circle_angles(p3x, p3y, l1, l2)
+    if not ok:
+        return 0
+    for m in range(2):
+        a = a0 if m == 0 else a1
+        if not _near(a - yaw, near, limit):
+            continue
+        s2 = math.atan2(p3y - l1 * math.sin(a), p3x - l1 * math.cos(a))
+        q3 = (s3 - s2 + math.pi) % _TWO_PI - math.pi
+        theta1[count], elbow[count] = a - yaw, 1.0 if q3 >= 0.0 else -1.0
+        count += 1
+    return count
+
+
+@njit(cache=True)
+def _move(a, b, limit):
+    """Σ|a − b| the shorter way round of wrapped configurations ``(4,)``, inf if a joint moves > limit."""
+    total = 0.0
+    for i in range(4):
+        d = abs(a[i] - b[i])
+        d = min(d, _TWO_PI - d)
+        if d > limit:
+            return math.inf
+        total += d
+    return total
+
+
+@njit(cache=True)
+def _arrival(q_to, theta_to, value, q_state, n_prev_b, org_prev, spacing, g, subslots, slots, cyclic, band,
+             limit):
+    """The cheapest way into configuration ``q_to`` (at θ1 ``theta_to``) from the previous step's states
+    (:func:`_dp`'s layout): its cost to come and the state it comes from (inf, 0 if none)."""
+    n_nodes = 2 * g
+    first_b = n_nodes + 2 * slots
+    best, arg = math.inf, 0
+    if cyclic:  # the band of nodes and of slots on both branches, and every boundary point
+        j = np.int64(np.rint((theta_to - org_prev) / spacing))
+        jf = np.int64(np.rint((theta_to - org_prev) * (subslots / spacing)))
+        for o in range(-band, band + 1):
+            for c in ((j - o) % g, g + (j - o) % g):
+                if value[c] < math.inf:
+                    v = value[c] + _move(q_to, q_state[c], limit)
+                    if v < best:
+                        best, arg = v, c
+        for o in range(-band * subslots, band * subslots + 1):
+            for c in (n_nodes + (jf - o) % slots, n_nodes + slots + (jf - o) % slots):
+                if value[c] < math.inf:
+                    v = value[c] + _move(q_to, q_state[c], limit)
+                    if v < best:
+                        best, arg = v, c
+        lo = first_b
+    else:
+        lo = 0
+    for c in range(lo, first_b + n_prev_b):
+        if value[c] < math.inf:
+            v = value[c] + _move(q_to, q_state[c], limit)
+            if v < best:
+                best, arg = v, c
+    return best, arg
+
+
+
+@njit(cache=True)
+def _dp(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, wrists, home, origin, spacing, g,
+        subslots, cyclic, band, allow, keep, limit, inside_margin, bisections):
+    """The programme of :func:`_programme`; returns θ1, elbow ``(k,)`` of the best path over the k steps
+    reached, its cost [rad] and k.
+
+    States of a step, in order: the 2·g nodes (branch-major), the 2·S off-grid slots (S per branch), the
+    step's clearance-boundary points (at most 2·g). A node or boundary point takes the cheapest arrival
+    from the previous step's candidates (cyclic: nodes and slots within the band, and every boundary
+    point; tube: every state); the slots are filled from every live state of the previous step with the
+    curve points holding one of its joints still, each slot keeping the cheapest feasible arrival nearest
+    it. At step 0 the only state is θ0 (as the previous step's first boundary point).
+    """
+    steps = len(wrists)
+    slots = g * subslots if cyclic else (g - 1) * subslots + 1
+    n_nodes, n_slots = 2 * g, 2 * slots
+    first_b = n_nodes + n_slots
+    size = first_b + 2 * g
+    theta_h = np.full((steps, size), np.nan)
+    elbow_h = np.zeros((steps, size))
+    back_h = np.zeros((steps, size), np.int64)
+    value = np.full(size, np.inf)
+    q_state = np.full((size, 4), np.nan)
+    for i in range(4):
+        q_state[first_b, i] = _wrap1(home[i])
+    value[first_b] = 0.0
+    n_prev_b = 1
+    new_value = np.empty(size)
+    new_q = np.empty((size, 4))
+    node_margin = np.empty(n_nodes)
+    node_reach = np.zeros(n_nodes, np.bool_)
+    q_tmp = np.empty(4)
+    t_hold, e_hold = np.empty(2), np.empty(2)
+    reached = 0
+    for k in range(steps):
+        wrist = wrists[k]
+        org_prev = origin[k - 1] if k > 0 else origin[0]
+        new_value[:] = np.inf
+        new_q[:] = np.nan
+        theta_k, elbow_k, back_k = theta_h[k], elbow_h[k], back_h[k]
+        for b in range(2):
+            el = 1.0 if b == 0 else -1.0
+            for j in range(g):
+                t = b * g + j
+                theta_k[t], elbow_k[t] = origin[k] + spacing * j, el
+                node_reach[t] = _configuration(geometry, wrist, theta_k[t], el, new_q[t])
+                node_margin[t] = (_margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, new_q[t])
+                                  if node_reach[t] else np.nan)
+        # Points on the clearance boundary between neighbouring nodes, on its feasible side: where a path
+        # rides the obstacle it runs along them.
+        n_b = 0
+        for b in range(2):
+            el = 1.0 if b == 0 else -1.0
+            for j in range(g):
+                jn = j + 1
+                if jn == g:
+                    if not cyclic:
+                        continue
+                    jn = 0
+                t0, t1 = b * g + j, b * g + jn
+                if not (node_reach[t0] and node_reach[t1]):
+                    continue
+                in0 = node_margin[t0] >= inside_margin
+                if in0 == (node_margin[t1] >= inside_margin):
+                    continue
+                lo = origin[k] + spacing * j
+                inside, outside = (lo, lo + spacing) if in0 else (lo + spacing, lo)
+                for _ in range(bisections):
+                    mid = 0.5 * (inside + outside)
+                    if (_configuration(geometry, wrist, mid, el, q_tmp)
+                            and _margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, q_tmp)
+                            >= inside_margin):
+                        inside = mid
+                    else:
+                        outside = mid
+                s = first_b + n_b
+                theta_k[s], elbow_k[s] = inside, el
+                _configuration(geometry, wrist, inside, el, new_q[s])
+                n_b += 1
+        # Nodes and boundary points: the cheapest arrival.
+        for t in range(n_nodes):
+            if (node_reach[t] and node_margin[t] >= inside_margin and allow[k, t]) or keep[k, t]:
+                new_value[t], back_k[t] = _arrival(new_q[t], theta_k[t], value, q_state, n_prev_b, org_prev,
+                                                   spacing, g, subslots, slots, cyclic, band, limit)
+        for t in range(first_b, first_b + n_b):
+            new_value[t], back_k[t] = _arrival(new_q[t], theta_k[t], value, q_state, n_prev_b, org_prev,
+                                               spacing, g, subslots, slots, cyclic, band, limit)
+        # Off-grid slots: the points holding a joint of a live state still.
+        centre = origin[k] + 0.5 * (g - 1) * spacing
+        for c in range(first_b + n_prev_b):
+            if not value[c] < math.inf:
+                continue
+            for joint in range(4):
+                for m in range(_holding(geometry, wrist, joint, q_state[c, joint], q_state[c, 0], limit,
+                                        t_hold, e_hold)):
+                    th, el = t_hold[m], e_hold[m]
+                    if not cyclic:  # the representative of θ1 inside the tube
+                        th = centre + _wrap1(th - centre)
+                    jf = np.int64(np.rint((th - origin[k]) * (subslots / spacing)))
+                    if cyclic:
+                        jf %= slots
+                    elif jf < 0 or jf >= slots:
+                        continue
+                    s = n_nodes + (0 if el > 0 else slots) + jf
+                    if not _configuration(geometry, wrist, th, el, q_tmp):
+                        continue
+                    v = value[c] + _move(q_tmp, q_state[c], limit)
+                    if v < new_value[s] and (_margin(geometry, ccp_links, ccp_offsets, ccp_need, caps,
+                                                     link_need, q_tmp) >= inside_margin):
+                        new_value[s], back_k[s] = v, c
+                        theta_k[s], elbow_k[s] = th, el
+                        new_q[s, :] = q_tmp
+        if not np.any(new_value < math.inf):
+            break
+        reached = k + 1
+        value, new_value = new_value, value
+        q_state, new_q = new_q, q_state
+        n_prev_b = n_b
+    idx = np.empty(reached, np.int64)
+    cost = 0.0
+    if reached:
+        idx[reached - 1] = np.argmin(value)
+        cost = value[idx[reached - 1]]
+    for k in range(reached - 1, 0, -1):
+        idx[k - 1] = back_h[k, idx[k]]
+    theta1, elbow = np.empty(reached), np.empty(reached)
+    for k in range(reached):
+        theta1[k], elbow[k] = theta_h[k, idx[k]], elbow_h[k, idx[k]]
+    return theta1, elbow, cost, reached
