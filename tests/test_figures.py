@@ -32,6 +32,12 @@ def png_size(path) -> tuple[int, int]:
     return struct.unpack(">II", head[16:24])
 
 
+def pixels_of(image: np.ndarray, rgb, tol: int = 40) -> int:
+    """How many pixels are within ``tol`` of colour ``rgb`` (0–1 floats) on every channel."""
+    want = np.round(np.asarray(rgb[:3]) * 255)
+    return int(np.all(np.abs(image.astype(int) - want) <= tol, axis=-1).sum())
+
+
 def decoded(path) -> np.ndarray:
     with Image.open(path) as im:
         im.load()  # decodes every chunk: a truncated file fails here
@@ -44,7 +50,9 @@ def test_arm_sequence_is_a_png_of_the_asked_size(arm, paths, tmp_path):
     assert png_size(path) == figures.SEQUENCE_SIZE
     pixels = decoded(path)
     assert pixels.shape == (figures.SEQUENCE_SIZE[1], figures.SEQUENCE_SIZE[0], 3)
-    assert pixels.std() > 10  # something is drawn
+    # The tool path (magenta) and the obstacle (grey) are drawn: a blank or axes-only plot has neither.
+    assert pixels_of(pixels, (0.8, 0.1, 0.6)) > 100
+    assert pixels_of(pixels, (0.6, 0.6, 0.6), tol=8) > 300
     small = figures.plot_arm_sequence(arm, paths["far"], tmp_path / "small.png", title="far",
                                       size=(400, 300))
     assert png_size(small) == (400, 300)
@@ -64,7 +72,11 @@ def test_more_configurations_draw_more_ink(arm, paths, tmp_path):
 def test_comparison_is_a_png_of_the_asked_size(arm, paths, tmp_path, mode):
     path = figures.plot_comparison(arm, paths, tmp_path / "compare.png", clearance_mode=mode)
     assert png_size(path) == figures.COMPARISON_SIZE
-    assert decoded(path).std() > 10
+    image = decoded(path)
+    from matplotlib import colormaps
+
+    for j in range(len(paths)):  # every method's line, in its own colour, in the angle and clearance panels
+        assert pixels_of(image, colormaps["tab10"](j), tol=30) > 500
     assert sorted(p.name for p in tmp_path.iterdir()) == ["compare.png"]
 
 
