@@ -5,7 +5,7 @@ A parameter dataclass derives from :class:`Params` and declares each field with 
 then calls the class's own :meth:`Params.check` for rules that tie fields together. Types are exact: a
 bool is not a number, an integer field refuses 1.5 (and 2.0), a number field takes an int and stores it
 as a float; NaN and infinities are refused everywhere. Every size has an upper bound, so no parameter
-can ask for more memory or time than a laptop has (docs/parameters.md lists them).
+can ask for more memory than a laptop has (docs/limits.md lists them).
 """
 
 from __future__ import annotations
