@@ -25,15 +25,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from mjredund import clearance, selfmotion
 from mjredund.errors import ParameterError
-from mjredund.solvers.base import TOOL_CLEARANCE, Problem, Result
-from mjredund.task import MAX_JOINT_STEP
+from mjredund.params import Params, flag, integer, number
+from mjredund.solvers.base import Result
+from mjredund.task import MAX_JOINT_STEP, TOOL_CLEARANCE, Problem
 
 # [m] ccp mode: how far links 1..n−1 must stay off the obstacle for "not touching". Above 0 because the
 # executed motion runs between the references: the interpolated joint path sags towards the obstacle
@@ -52,7 +53,7 @@ _BISECTIONS = 40  # a 10° cell halved 40 times: 2e-13 rad from the clearance bo
 
 
 @dataclass(frozen=True)
-class OptimalParams:
+class OptimalParams(Params):
     """Discretisation and refinement of the dynamic programme.
 
     grid: θ1 nodes over a full turn (spacing 2π / grid [rad]), one at θ0's θ1; ≥ 36 so that one
@@ -66,28 +67,16 @@ class OptimalParams:
         next level's spacing is s / 8.
     """
 
-    grid: int = 90
-    subslots: int = 16
-    refine: bool = True
-    refine_tol: float = 1e-9
-    tube: int = 8
+    grid: int = integer(90, 36, 720)
+    subslots: int = integer(16, 1, 64)
+    refine: bool = flag(True)
+    refine_tol: float = number(1e-9, 0.0, math.pi / 36, low_open=True, unit="rad")
+    tube: int = integer(8, 1, 64)
 
-    def __post_init__(self):
-        if not (isinstance(self.grid, int) and not isinstance(self.grid, bool) and self.grid >= 36):
-            raise ParameterError(f"`grid` must be an integer ≥ 36 (θ1 samples over a full turn), "
-                                 f"it is {self.grid!r}")
-        if not (isinstance(self.subslots, int) and not isinstance(self.subslots, bool)
-                and self.subslots >= 1):
-            raise ParameterError(f"`subslots` must be an integer ≥ 1 (off-grid states per grid cell), "
-                                 f"it is {self.subslots!r}")
-        if not isinstance(self.refine, bool):
-            raise ParameterError(f"`refine` must be True or False, it is {self.refine!r}")
-        if not (isinstance(self.refine_tol, int | float) and not isinstance(self.refine_tol, bool)
-                and math.isfinite(self.refine_tol) and 0 < self.refine_tol <= math.pi / self.grid):
-            raise ParameterError(f"`refine_tol` must be a positive angle [rad] of at most half the grid "
-                                 f"spacing, π/grid = {math.pi / self.grid:.4g}, it is {self.refine_tol!r}")
-        if not (isinstance(self.tube, int) and not isinstance(self.tube, bool) and self.tube >= 1):
-            raise ParameterError(f"`tube` must be an integer ≥ 1 (nodes each side), it is {self.tube!r}")
+    def check(self) -> None:
+        if self.refine_tol > math.pi / self.grid:
+            raise ParameterError(f"`refine_tol` must be at most half the grid spacing, π/grid = "
+                                 f"{math.pi / self.grid:.4g} rad, it is {self.refine_tol!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -275,7 +264,7 @@ def solve(problem: Problem, params: OptimalParams | None = None, rng: np.random.
     times = np.full(steps_done, elapsed / max(steps_done, 1))
     iterations = np.full(steps_done, 1 + out.passes)
     return Result("optimal", out.q, out.failed_step is None, out.message, iterations, times,
-                  asdict(params), failed_step=out.failed_step)
+                  params.record(), failed_step=out.failed_step)
 
 
 # --- compiled inner loops (moves into the shared kernel module) ------------------------------------
