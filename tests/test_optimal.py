@@ -326,3 +326,59 @@ def test_the_generated_optimum_executes_without_touching(generated):
     check = verify.verify_rollout(problem.arm, rollout, "ccp", problem.references)
     assert check.ok, check.message
     assert 0 < check.min_link_clearance < optimal.LINK_TOUCH_MARGIN
+
+
+# --- joint ranges ------------------------------------------------------------------------------------
+
+def _ranged(arm_xml: str, joint: int, low: float, high: float):
+    xml = arm_xml.replace(f'<joint name="joint{joint}"/>', f'<joint name="joint{joint}" range="{low} {high}"/>')
+    assert xml != arm_xml
+    return load_arm_from_string(xml, f"joint{joint}_ranged")
+
+
+def _relaxed_dead_end(problem: Problem, samples: int = 480) -> int | None:
+    """The first step that no path reaches in a relaxed search without the programme, or None: on a
+    sampling of every step's curve, the points within 0.1 mm of the clearance requirement and 0.01 rad
+    of the joint ranges, linked when no joint moves more than MAX_JOINT_STEP + 0.5° (inside its range)."""
+    arm = problem.arm
+    low, high = arm.joint_ranges[:, 0], arm.joint_ranges[:, 1]
+    ranged = np.isfinite(low)
+    theta1 = np.linspace(-np.pi, np.pi, samples, endpoint=False)[None, :]
+
+    def inside(q):  # each ranged angle's representative in [low, low + 2π)
+        return np.where(ranged, low + np.mod(q - np.where(ranged, low, 0.0), 2 * np.pi), q)
+
+    reached = arm.home[None, :]
+    for k in range(1, problem.steps + 1):
+        q, ok = selfmotion.configurations(arm, problem.references[k], theta1, np.array([[1.0], [-1.0]]))
+        q = q[ok]
+        q = q[(problem.clearance_margin(q) > -1e-4) & np.all(~ranged | (inside(q) <= high + 0.01), axis=1)]
+        move = np.abs(inside(q)[:, None, :] - inside(reached)[None, :, :])
+        move = np.where(ranged, move, np.abs(wrap_angle(q[:, None, :] - reached[None, :, :])))
+        reached = q[np.any(move.max(axis=-1) <= MAX_JOINT_STEP + np.radians(0.5), axis=1)]
+        if not len(reached):
+            return k
+    return None
+
+
+def test_a_binding_joint_range_is_kept(runs):
+    free = runs["ccp"][1]
+    problem = Problem(_ranged(SEED_XML, 3, 5.0, 7.7), "ccp")  # the free optimum takes θ3 down to 4.98 rad
+    assert free.q[:, 2].min() < 5.0
+    plan = optimal.plan(problem)
+    assert plan.failed_step is None, plan.message
+    assert problem.first_violation(plan.q) is None  # the range (and all else) is kept
+    assert plan.q[:, 2].min() == pytest.approx(5.0, abs=1e-3)  # it rides the range's end
+    assert free.cost < plan.cost == pytest.approx(total_joint_displacement(plan.q), abs=1e-9)
+
+
+def test_an_unreachable_joint_range_is_reported_and_a_relaxed_search_agrees():
+    problem = Problem(_ranged(SEED_XML, 1, 0.4, 3.0), "ccp")
+    result = optimal.solve(problem)
+    k = result.failed_step
+    assert not result.success and k is not None
+    assert result.message.startswith(f"step {k}: no configuration meets the pose with every CCP 15 mm and links "
+                                     f"1-3 0.05 mm clear of the obstacle inside the joint ranges within 10°")
+    assert problem.first_violation(result.q, partial=True) is None
+    assert _relaxed_dead_end(problem) == k
+    assert _relaxed_dead_end(Problem(_ranged(SEED_XML, 1, 0.2, 3.0), "ccp")) is None  # the search can pass

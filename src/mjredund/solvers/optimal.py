@@ -6,8 +6,10 @@ branches, nodes that break the clearance mode's requirement dropped and every jo
 MAX_JOINT_STEP per step, finds the path from θ0 of least Σ_k Σ_i |θ_i(k) − θ_i(k−1)|: the global
 optimum up to the discretisation.
 The requirement a node must meet is the mode's whole one: ccp, every CCP ≥ d0 and links 1..n−1 clear of
-the obstacle (> LINK_TOUCH_MARGIN); links, links 1..n−1 ≥ d0. Its margin, the least of (distance − what
-it must keep) over those guards, is ≥ 0 exactly when the node is allowed.
+the obstacle (≥ LINK_TOUCH_MARGIN); links, links 1..n−1 ≥ d0. Its margin, the least of (distance − what
+it must keep) over those guards, is ≥ 0 exactly when the node is allowed. A joint range narrower than a
+full turn is kept too (each wrapped angle has one representative inside it, and a move may not cross
+its gap); a wider one is only checked on the result.
 A pure grid would be biased: the least L1 move between two poses holds one joint still (or rides the
 clearance boundary), which a grid can only approximate, paying up to a cell's worth of motion at every
 step. So besides its nodes the programme keeps exact off-grid states: the points that hold a joint of a
@@ -103,7 +105,9 @@ class _Task:
     ccp_links, ccp_offsets ``(c,)``: the CCPs guarded (none in links mode) and ccp_need [m] each must
     keep; caps ``(3, n − 1)``: capsule start, end and radius [m] of links 1..n−1, and link_need [m]
     each must keep; wrists ``(K, 3)``: for steps 1 … K the wrist point (the last joint) relative to the
-    base [m] and the tool angle φ [rad], which fix the step's self-motion curve.
+    base [m] and the tool angle φ [rad], which fix the step's self-motion curve; ranges ``(2, 4)``: low
+    and high end of each joint range the programme models [rad] (those narrower than a full turn, where
+    a wrapped angle has one representative inside; −inf, inf for the others).
     """
 
     geometry: np.ndarray
@@ -114,6 +118,7 @@ class _Task:
     link_need: float
     wrists: np.ndarray
     home: np.ndarray
+    ranges: np.ndarray
 
     @classmethod
     def of(cls, problem: Problem) -> _Task:
@@ -130,7 +135,7 @@ class _Task:
         refs = problem.references[1:]
         wrists = np.column_stack([selfmotion.wrist_points(arm, refs) - arm.base, refs[:, 2]])
         return cls(geometry, ccp_links, ccp_offsets, float(ccp_need), np.ascontiguousarray(caps),
-                   float(link_need), np.ascontiguousarray(wrists), arm.home.astype(float))
+                   float(link_need), np.ascontiguousarray(wrists), arm.home.astype(float), _modelled_ranges(arm))
 
     def margin(self, q: np.ndarray) -> np.ndarray:
         """The requirement's margin [m] at configurations ``(P, 4)``, ``(P,)``: ≥ 0 where it holds."""
@@ -155,20 +160,32 @@ def _programme(task: _Task, origin: np.ndarray, spacing: float, nodes: int, subs
     keep = np.zeros((steps, 2 * nodes), bool) if keep is None else keep
     theta1, elbow, cost, reached = _dp(
         task.geometry, task.ccp_links, task.ccp_offsets, task.ccp_need, task.caps, task.link_need, task.wrists,
-        task.home, np.ascontiguousarray(origin, dtype=float), float(spacing), int(nodes), int(subslots),
+        task.home, task.ranges if np.isfinite(task.ranges[0]).any() else np.zeros((2, 0)),
+        np.ascontiguousarray(origin, dtype=float), float(spacing), int(nodes), int(subslots),
         bool(cyclic), int(band), np.ascontiguousarray(allow), np.ascontiguousarray(keep),
         MAX_JOINT_STEP + _LIMIT_SLACK, _INSIDE, _BISECTIONS)
     failed = None if reached == steps else reached + 1
     return theta1, elbow, float(cost), failed
 
 
-def _unwrap_path(home: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """The joint path from θ0 through configurations ``q (K, n)``, each angle's representative
-    nearest the previous step's (the displacement is the wrapped one), ``(K + 1, n)``."""
+def _modelled_ranges(arm) -> np.ndarray:
+    """_Task.ranges: the joint ranges narrower than a full turn, ``(2, n)`` [rad]."""
+    low, high = arm.joint_ranges[:, 0], arm.joint_ranges[:, 1]
+    narrow = np.isfinite(low) & np.isfinite(high) & (high - low < 2 * np.pi)
+    return np.ascontiguousarray(np.where(narrow, arm.joint_ranges.T, [[-np.inf], [np.inf]]))
+
+
+def _unwrap_path(home: np.ndarray, q: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+    """The joint path from θ0 through configurations ``q (K, n)``: each angle's representative inside
+    its modelled range (``ranges`` as _Task.ranges), or else the one nearest the previous step's (the
+    displacement is the wrapped one), ``(K + 1, n)``."""
     path = np.empty((len(q) + 1, len(home)))
     path[0] = home
     for k in range(len(q)):
         path[k + 1] = path[k] + _wrap(q[k] - path[k])
+    low = ranges[0]
+    inside = np.isfinite(low)
+    path[1:, inside] = low[inside] + np.mod(q[:, inside] - low[inside], 2 * np.pi)
     return path
 
 
@@ -204,14 +221,19 @@ def _tube_programme(problem: Problem, task: _Task, theta1: np.ndarray, elbow: np
 
 def _path(problem: Problem, theta1: np.ndarray, elbow: np.ndarray) -> np.ndarray:
     q, _ = selfmotion.configurations(problem.arm, problem.references[1:len(theta1) + 1], theta1, elbow)
-    return _unwrap_path(problem.arm.home, q)
+    return _unwrap_path(problem.arm.home, q, _modelled_ranges(problem.arm))
 
 
 def _requirement(problem: Problem) -> str:
+    """The requirement the programme's states meet, in words."""
     if problem.clearance == "ccp":
-        return (f"every CCP {problem.d0 * 1e3:g} mm and links 1-{problem.arm.n - 1} "
+        text = (f"every CCP {problem.d0 * 1e3:g} mm and links 1-{problem.arm.n - 1} "
                 f"{LINK_TOUCH_MARGIN * 1e3:g} mm clear of the obstacle")
-    return f"links 1-{problem.arm.n - 1} {problem.d0 * 1e3:g} mm clear of the obstacle"
+    else:
+        text = f"links 1-{problem.arm.n - 1} {problem.d0 * 1e3:g} mm clear of the obstacle"
+    if np.isfinite(_modelled_ranges(problem.arm)[0]).any():
+        text += " inside the joint ranges"
+    return text
 
 
 def plan(problem: Problem, params: OptimalParams | None = None) -> Plan:
@@ -246,7 +268,16 @@ def plan(problem: Problem, params: OptimalParams | None = None) -> Plan:
             if gain < _MIN_GAIN:
                 break
         spacing /= _TUBE_SHRINK
-    return Plan(_path(problem, theta1, elbow), cost, grid_cost, passes)
+    path = _path(problem, theta1, elbow)
+    low, high = problem.arm.joint_ranges.T
+    out = (path[1:] < low) | (path[1:] > high)  # only a range of a full turn or more, not modelled
+    if out.any():
+        k, j = (int(v) for v in np.argwhere(out)[0])
+        return Plan(path[:k + 1], _cost(path[:k + 1]), grid_cost, passes, k + 1,
+                    f"step {k + 1}: the least-displacement path takes joint {j + 1} out of its range "
+                    f"[{low[j]:.4g}, {high[j]:.4g}] rad; the programme models only ranges narrower than a "
+                    f"full turn")
+    return Plan(path, cost, grid_cost, passes)
 
 
 def solve(problem: Problem, params: OptimalParams | None = None, rng: np.random.Generator | None = None
@@ -422,6 +453,21 @@ def _holding(geometry, wrist, joint, value, near, limit, theta1, elbow):
 
 
 @njit(cache=True)
+def _in_range(x, low):
+    """The representative of angle ``x`` in [low, low + 2π) [rad]."""
+    return x - _TWO_PI * math.floor((x - low) / _TWO_PI)
+
+
+@njit(cache=True)
+def _ranges_hold(q, ranges):
+    """Whether wrapped ``q (4,)`` has a representative inside every modelled joint range (_Task.ranges)."""
+    for i in range(ranges.shape[1]):
+        if ranges[0, i] > -math.inf and _in_range(q[i], ranges[0, i]) > ranges[1, i]:
+            return False
+    return True
+
+
+@njit(cache=True)
 def _move(a, b, limit):
     """Σ|a − b| the shorter way round of wrapped configurations ``(4,)``, inf if a joint moves > limit."""
     total = 0.0
@@ -435,8 +481,18 @@ def _move(a, b, limit):
 
 
 @njit(cache=True)
+def _stays_inside(a, b, limit, ranges):
+    """Whether a move of at most ``limit`` per joint between wrapped ``a`` and ``b`` ``(4,)`` (as
+    :func:`_move` measures it) is one inside every modelled range, not one across its gap."""
+    for i in range(ranges.shape[1]):
+        if ranges[0, i] > -math.inf and abs(_in_range(a[i], ranges[0, i]) - _in_range(b[i], ranges[0, i])) > limit:
+            return False
+    return True
+
+
+@njit(cache=True)
 def _arrival(q_to, theta_to, value, q_state, n_prev_b, org_prev, spacing, g, subslots, slots, cyclic, band,
-             limit):
+             limit, ranges):
     """The cheapest way into configuration ``q_to`` (at θ1 ``theta_to``) from the previous step's states
     (:func:`_dp`'s layout): its cost to come and the state it comes from (inf, 0 if none)."""
     n_nodes = 2 * g
@@ -449,13 +505,13 @@ def _arrival(q_to, theta_to, value, q_state, n_prev_b, org_prev, spacing, g, sub
             for c in ((j - o) % g, g + (j - o) % g):
                 if value[c] < math.inf:
                     v = value[c] + _move(q_to, q_state[c], limit)
-                    if v < best:
+                    if v < best and _stays_inside(q_to, q_state[c], limit, ranges):
                         best, arg = v, c
         for o in range(-band * subslots, band * subslots + 1):
             for c in (n_nodes + (jf - o) % slots, n_nodes + slots + (jf - o) % slots):
                 if value[c] < math.inf:
                     v = value[c] + _move(q_to, q_state[c], limit)
-                    if v < best:
+                    if v < best and _stays_inside(q_to, q_state[c], limit, ranges):
                         best, arg = v, c
         lo = first_b
     else:
@@ -463,14 +519,14 @@ def _arrival(q_to, theta_to, value, q_state, n_prev_b, org_prev, spacing, g, sub
     for c in range(lo, first_b + n_prev_b):
         if value[c] < math.inf:
             v = value[c] + _move(q_to, q_state[c], limit)
-            if v < best:
+            if v < best and _stays_inside(q_to, q_state[c], limit, ranges):
                 best, arg = v, c
     return best, arg
 
 
 
 @njit(cache=True)
-def _dp(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, wrists, home, origin, spacing, g,
+def _dp(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, wrists, home, ranges, origin, spacing, g,
         subslots, cyclic, band, allow, keep, limit, inside_margin, bisections):
     """The programme of :func:`_programme`; returns θ1, elbow ``(k,)`` of the best path over the k steps
     reached, its cost [rad] and k.
@@ -545,17 +601,21 @@ def _dp(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, wrists, hom
                     else:
                         outside = mid
                 s = first_b + n_b
-                theta_k[s], elbow_k[s] = inside, el
                 _configuration(geometry, wrist, inside, el, new_q[s])
+                if not _ranges_hold(new_q[s], ranges):
+                    new_q[s, :] = np.nan
+                    continue
+                theta_k[s], elbow_k[s] = inside, el
                 n_b += 1
         # Nodes and boundary points: the cheapest arrival.
         for t in range(n_nodes):
-            if (node_reach[t] and node_margin[t] >= inside_margin and allow[k, t]) or keep[k, t]:
+            if (node_reach[t] and node_margin[t] >= inside_margin and allow[k, t]
+                    and _ranges_hold(new_q[t], ranges)) or keep[k, t]:
                 new_value[t], back_k[t] = _arrival(new_q[t], theta_k[t], value, q_state, n_prev_b, org_prev,
-                                                   spacing, g, subslots, slots, cyclic, band, limit)
+                                                   spacing, g, subslots, slots, cyclic, band, limit, ranges)
         for t in range(first_b, first_b + n_b):
             new_value[t], back_k[t] = _arrival(new_q[t], theta_k[t], value, q_state, n_prev_b, org_prev,
-                                               spacing, g, subslots, slots, cyclic, band, limit)
+                                               spacing, g, subslots, slots, cyclic, band, limit, ranges)
         # Off-grid slots: the points holding a joint of a live state still.
         centre = origin[k] + 0.5 * (g - 1) * spacing
         for c in range(first_b + n_prev_b):
@@ -576,8 +636,10 @@ def _dp(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, wrists, hom
                     if not _configuration(geometry, wrist, th, el, q_tmp):
                         continue
                     v = value[c] + _move(q_tmp, q_state[c], limit)
-                    if v < new_value[s] and (_margin(geometry, ccp_links, ccp_offsets, ccp_need, caps,
-                                                     link_need, q_tmp) >= inside_margin):
+                    if v < new_value[s] and _ranges_hold(q_tmp, ranges) and _stays_inside(
+                            q_tmp, q_state[c], limit, ranges) and (
+                            _margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, q_tmp)
+                            >= inside_margin):
                         new_value[s], back_k[s] = v, c
                         theta_k[s], elbow_k[s] = th, el
                         new_q[s, :] = q_tmp
