@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
@@ -280,14 +280,27 @@ def plan(problem: Problem, params: OptimalParams | None = None) -> Plan:
     return Plan(path, cost, grid_cost, passes)
 
 
+_kernel_loaded = False
+
+
+def _load_kernel(problem: Problem) -> None:
+    """Run the compiled programme once in this process (on the task's first step alone)."""
+    global _kernel_loaded
+    if not _kernel_loaded:
+        plan(replace(problem, references=problem.references[:2]), OptimalParams(refine=False))
+        _kernel_loaded = True
+
+
 def solve(problem: Problem, params: OptimalParams | None = None, rng: np.random.Generator | None = None
           ) -> Result:
     """The optimum as a Result. Deterministic: ``rng`` is accepted for the common signature and unused.
 
     A global method has no per-step time: the circle's solve time is spread evenly over the steps, and
-    ``iterations`` holds the refinement's tube programmes (the same for every step).
+    ``iterations`` holds the refinement's tube programmes (the same for every step). The first call in a
+    process compiles the programme (~15 s) or loads it from numba's cache (~0.4 s): not in the time.
     """
     params = OptimalParams() if params is None else params
+    _load_kernel(problem)
     t0 = time.perf_counter()
     out = plan(problem, params)
     elapsed = time.perf_counter() - t0
