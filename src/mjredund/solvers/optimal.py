@@ -49,7 +49,7 @@ _TUBE_SUBSLOTS = 4  # off-grid slots per tube cell
 _FOLD_SIN = math.sin(math.radians(30.0))  # |sin θ3| below which a tube holds both branches' nodes
 _LIMIT_SLACK = 1e-12  # [rad] so that a grid move of exactly MAX_JOINT_STEP counts as allowed
 # Every state of the programme (node, hold or boundary point) keeps at least this margin [m], so that
-# rounding in a recomputation (numpy's, MuJoCo's) cannot push it out.
+# rounding in numpy's recomputation of the path cannot push it out.
 _INSIDE = 1e-12
 _BISECTIONS = 40  # a 10° cell halved 40 times: 2e-13 rad from the clearance boundary
 
