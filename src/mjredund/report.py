@@ -1,0 +1,888 @@
+"""The benchmark report: a results database aggregated in SQL, written as a static HTML page and Markdown.
+
+Every number comes from one SQL query over the ``tasks`` and ``runs`` tables (quantiles from the
+values a query selects, per method and mode); the page, ``report.md`` and the figures show the same
+aggregates. Definitions (what a success, a gap, a step time is) are in ``docs/report.md``.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+import sqlite3
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mjredund.errors import MjRedundError
+from mjredund.table import markdown_table
+
+Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile: two-sided 95 %
+
+# Why a run failed, decided on its status and the message of the requirement it broke (the task
+# contract's wording, e.g. "step 17: link 2 is 3.10 mm from the obstacle"). The rules are tried in
+# this order and the first match wins, so a message naming two things gets the more specific cause:
+# "simulation: …" (the references passed, the executed motion did not) before the reference-level
+# keywords, "no configuration meets … within 10° per joint" (the optimum found no step) before the
+# 10° rule, and the GPM's "criterion is undefined inside the obstacle" (a link already in the
+# obstacle) as entered the obstacle. Keywords match the lower-cased message anywhere.
+ENTERED, NO_STEP, EPS_D, JUMP, SIMULATION, ERROR, TIMEOUT, OTHER = (
+    "entered the obstacle", "no feasible step / dead end", "ε_d missed", "the 10° rule",
+    "tracking in simulation", "error", "timeout", "other")
+CAUSE_KEYWORDS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    (SIMULATION, ("simulation:",)),
+    (ENTERED, ("from the obstacle", "touches", "inside the obstacle", "into the obstacle")),
+    (NO_STEP, ("no individual satisfies", "no configuration meets", "dead end", "undefined",
+               "steps were solved")),
+    (EPS_D, ("exceeds ε_d", "ε_d")),
+    (JUMP, ("jump", "10°")),
+)
+# Display order; status error / timeout are causes by status, whatever the message; a failed run that
+# matches no keyword but whose simulation failed (sim_ok = 0) is a tracking failure, else "other".
+CAUSES = (ENTERED, NO_STEP, EPS_D, JUMP, SIMULATION, ERROR, TIMEOUT, OTHER)
+
+# One colour per method, the same in every figure; methods not listed take the next free colours.
+METHOD_ORDER = ("gpm-mxdc", "gpm-rpf", "ejm", "ga", "optimal")
+_METHOD_COLOURS = {"gpm-mxdc": "#1f77b4", "gpm-rpf": "#ff7f0e", "ejm": "#2ca02c", "ga": "#d62728",
+                   "optimal": "#404040"}
+_SPARE_COLOURS = ("#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#7f7f7f")
+# Failures in pale, hatched colours so that the saturated method colour always means "succeeded".
+_CAUSE_COLOURS = {ENTERED: "#fbb4ae", NO_STEP: "#decbe4", EPS_D: "#fed9a6", JUMP: "#ffffcc",
+                  SIMULATION: "#b3cde3", ERROR: "#bdbdbd", TIMEOUT: "#e5e5e5", OTHER: "#e5d8bd"}
+_CAUSE_HATCH = "///"
+MODE_ORDER = ("ccp", "links")
+_MODE_TITLES = {"ccp": "ccp mode (control points, the paper's)", "links": "links mode (whole link geometry)"}
+DPI = 100
+SEEDS_TASKS_SHOWN = 12  # tasks in the over-seeds figure (those with the most seeds); the table has all
+_MAP_ANNOTATE = 40  # the success map prints k/n in its cells up to this many tasks
+
+
+def cause_sql(status: str = "status", message: str = "message", sim_ok: str = "sim_ok") -> str:
+    """The SQL expression of a run's failure cause (NULL for status ok), from :data:`CAUSE_KEYWORDS`."""
+    msg = f"lower(coalesce({message}, ''))"
+    whens = [f"WHEN {status} = 'ok' THEN NULL", f"WHEN {status} = 'error' THEN '{ERROR}'",
+             f"WHEN {status} = 'timeout' THEN '{TIMEOUT}'"]
+    for cause, words in CAUSE_KEYWORDS:
+        assert all("'" not in w for w in words + (cause,))  # the literals are spliced into SQL
+        whens.append(f"WHEN {' OR '.join(f'instr({msg}, {_sql_str(w)}) > 0' for w in words)} THEN '{cause}'")
+    whens.append(f"WHEN {sim_ok} = 0 THEN '{SIMULATION}'")
+    return f"CASE {' '.join(whens)} ELSE '{OTHER}' END"
+
+
+def _sql_str(text: str) -> str:
+    return "'" + text.replace("'", "''") + "'"
+
+
+def failure_cause(status: str, message: str | None, sim_ok: int | None = None) -> str | None:
+    """The failure cause of one run (None for status ok), by the same SQL expression as the report."""
+    con = sqlite3.connect(":memory:")
+    try:
+        return con.execute(f"SELECT {cause_sql('?1', '?2', '?3')}", (status, message, sim_ok)).fetchone()[0]
+    finally:
+        con.close()
+
+
+def wilson_interval(k: np.ndarray | int, n: np.ndarray | int, z: float = Z95) -> tuple[np.ndarray, np.ndarray]:
+    """Wilson score interval of a proportion k / n (Wilson 1927), elementwise; (nan, nan) where n = 0."""
+    k, n = np.asarray(k, dtype=float), np.asarray(n, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = k / n
+        denom = 1 + z**2 / n
+        centre = (p + z**2 / (2 * n)) / denom
+        half = z / denom * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2))
+    return np.clip(centre - half, 0, 1), np.clip(centre + half, 0, 1)
+
+
+# --------------------------------------------------------------------------------------------------
+# Aggregation
+
+
+@dataclass
+class ReportData:
+    """Everything the page shows, aggregated from one database."""
+
+    source: str
+    counts: dict[str, int]  # runs, tasks, methods
+    versions: list[str]
+    groups: list[tuple[str, str]]  # (method, mode), in display order
+    summary: list[dict[str, Any]]
+    gap: list[dict[str, Any]]
+    gap_values: dict[tuple[str, str, bool], np.ndarray]  # (method, mode, optimum known) -> gaps
+    seeds: list[dict[str, Any]]
+    seed_totals: dict[tuple[str, str], dict[str, np.ndarray]]  # (method, mode) -> task -> totals [rad]
+    step: list[dict[str, Any]]
+    step_values: dict[tuple[str, str], np.ndarray]  # run step-time medians [s]
+    tasks: list[dict[str, Any]]  # the success map's rows: name, suite, cells {(method, mode): (ok, n)}
+    head_to_head: dict[str, dict[tuple[str, str], tuple[int, int, int]]]  # mode -> (a, b) -> (wins, ties, n)
+    sweeps: list[dict[str, Any]]  # method, key, rows
+    methods: list[str] = field(default_factory=list)
+    modes: list[str] = field(default_factory=list)
+
+
+def collect(con: sqlite3.Connection, source: str = "") -> ReportData:
+    """Aggregate a results database (opened with :func:`mjredund.resultsdb.open_existing`)."""
+    runs = con.execute("SELECT count(*) FROM runs").fetchone()[0]
+    if runs == 0:
+        raise MjRedundError(f"{source or 'the database'}: no runs to report")
+    groups = _order_groups(con.execute("SELECT DISTINCT method, mode FROM runs").fetchall())
+    methods = _order(sorted({m for m, _ in groups}), METHOD_ORDER)
+    modes = _order(sorted({d for _, d in groups}), MODE_ORDER)
+    counts = {"runs": runs, "tasks": con.execute("SELECT count(DISTINCT task_id) FROM runs").fetchone()[0],
+              "methods": len(methods)}
+    versions = [r[0] for r in con.execute("SELECT DISTINCT version FROM runs ORDER BY version")]
+    gap, gap_values = _gap(con, groups)
+    seeds, seed_totals = _seeds(con, groups)
+    step, step_values = _step_time(con, groups)
+    return ReportData(source, counts, versions, groups, _summary(con, groups), gap, gap_values, seeds,
+                      seed_totals, step, step_values, _success_map(con), _head_to_head(con, modes),
+                      _sweeps(con), methods, modes)
+
+
+def _order(items: Sequence[str], preferred: Sequence[str]) -> list[str]:
+    rank = {name: i for i, name in enumerate(preferred)}
+    return sorted(items, key=lambda x: (rank.get(x, len(rank)), x))
+
+
+def _order_groups(pairs: Sequence[tuple[str, str]]) -> list[tuple[str, str]]:
+    methods = _order(sorted({m for m, _ in pairs}), METHOD_ORDER)
+    modes = _order(sorted({d for _, d in pairs}), MODE_ORDER)
+    return sorted(pairs, key=lambda p: (methods.index(p[0]), modes.index(p[1])))
+
+
+def _summary(con: sqlite3.Connection, groups) -> list[dict[str, Any]]:
+    cause_cols = ", ".join(f"count(CASE WHEN cause = {_sql_str(c)} THEN 1 END)" for c in CAUSES)
+    rows = {(r[0], r[1]): r[2:] for r in con.execute(
+        f"SELECT method, mode, count(*), SUM(status = 'ok'), {cause_cols} "
+        f"FROM (SELECT method, mode, status, {cause_sql()} AS cause FROM runs) GROUP BY method, mode")}
+    n = np.array([rows[g][0] for g in groups])
+    ok = np.array([rows[g][1] for g in groups])
+    lo, hi = wilson_interval(ok, n)
+    return [{"method": g[0], "mode": g[1], "runs": int(n[i]), "ok": int(ok[i]), "rate": ok[i] / n[i],
+             "lo": float(lo[i]), "hi": float(hi[i]),
+             "causes": {c: int(v) for c, v in zip(CAUSES, rows[g][2:], strict=True)}}
+            for i, g in enumerate(groups)]
+
+
+# A run's gap: its total over the task's optimum in its mode where the tasks table knows it, else over
+# the least total that any successful run reached on that task in that mode.
+_GAP_SQL = """
+WITH best AS (SELECT task_id, mode, MIN(total_joint_displacement) AS best FROM runs
+              WHERE status = 'ok' GROUP BY task_id, mode),
+     scored AS (SELECT r.method, r.mode, r.total_joint_displacement AS total,
+                       CASE r.mode WHEN 'ccp' THEN t.optimum_ccp WHEN 'links' THEN t.optimum_links END AS optimum,
+                       b.best
+                FROM runs r JOIN tasks t ON t.task_id = r.task_id
+                JOIN best b ON b.task_id = r.task_id AND b.mode = r.mode
+                WHERE r.status = 'ok' AND r.method = ? AND r.mode = ?)
+SELECT optimum IS NOT NULL, total / NULLIF(coalesce(optimum, best), 0) FROM scored
+"""
+
+
+def _gap(con, groups):
+    values: dict[tuple[str, str, bool], np.ndarray] = {}
+    rows = []
+    for method, mode in groups:
+        got = np.array(con.execute(_GAP_SQL, (method, mode)).fetchall(), dtype=float).reshape(-1, 2)
+        row: dict[str, Any] = {"method": method, "mode": mode}
+        for known, tag in ((True, "known"), (False, "best")):
+            v = got[(got[:, 0] == 1) == known, 1]
+            v = np.sort(v[np.isfinite(v)])
+            values[(method, mode, known)] = v
+            row[tag] = {"n": len(v), "median": _quantile(v, 0.5), "p95": _quantile(v, 0.95),
+                        "max": float(v[-1]) if len(v) else None}
+        rows.append(row)
+    return rows, values
+
+
+def _quantile(v: np.ndarray, q: float) -> float | None:
+    """The q-quantile of v with linear interpolation (numpy's default); None for no values."""
+    return float(np.quantile(v, q)) if len(v) else None
+
+
+_SEEDS_SQL = """
+WITH s AS (SELECT method FROM runs GROUP BY method HAVING count(seed) > 0),
+     g AS (SELECT r.method, r.mode, r.task_id, r.params, count(*) AS n, SUM(r.status = 'ok') AS ok,
+                  AVG(CASE WHEN r.status = 'ok' THEN r.total_joint_displacement END) AS mean,
+                  MIN(CASE WHEN r.status = 'ok' THEN r.total_joint_displacement END) AS lo,
+                  MAX(CASE WHEN r.status = 'ok' THEN r.total_joint_displacement END) AS hi
+           FROM runs r JOIN s ON s.method = r.method GROUP BY r.method, r.mode, r.task_id, r.params)
+SELECT g.method, g.mode, t.name, g.params, g.n, g.ok, g.mean, g.lo, g.hi,
+       (SELECT SUM((r.total_joint_displacement - g.mean) * (r.total_joint_displacement - g.mean))
+        FROM runs r WHERE r.method = g.method AND r.mode = g.mode AND r.task_id = g.task_id
+        AND r.params = g.params AND r.status = 'ok') AS ss
+FROM g JOIN tasks t ON t.task_id = g.task_id
+"""
+
+
+def _seeds(con, groups):
+    """Per stochastic method (one whose runs carry seeds), mode, task and parameter set: totals over seeds."""
+    rows = []
+    for method, mode, task, params, n, ok, mean, lo, hi, ss in con.execute(_SEEDS_SQL):
+        sd = math.sqrt(ss / (ok - 1)) if ok and ok > 1 else None
+        rows.append({"method": method, "mode": mode, "task": task, "params": params, "runs": n, "ok": ok,
+                     "mean": mean, "sd": sd, "min": lo, "max": hi})
+    rank = {g: i for i, g in enumerate(groups)}
+    rows.sort(key=lambda r: (rank[(r["method"], r["mode"])], r["task"], r["params"]))
+    totals: dict[tuple[str, str], dict[str, np.ndarray]] = {}
+    for g in dict.fromkeys((r["method"], r["mode"]) for r in rows):
+        got = con.execute("SELECT t.name, r.total_joint_displacement FROM runs r JOIN tasks t USING (task_id) "
+                          "WHERE r.method = ? AND r.mode = ? AND r.status = 'ok' ORDER BY t.name", g).fetchall()
+        names = np.array([x[0] for x in got], dtype=object)
+        vals = np.array([x[1] for x in got], dtype=float)
+        cut = np.flatnonzero(names[1:] != names[:-1]) + 1
+        totals[g] = {str(part[0]): v for part, v in zip(np.split(names, cut), np.split(vals, cut), strict=True)
+                     if len(part)}
+    return rows, totals
+
+
+def _step_time(con, groups):
+    """Median over runs of each run's median step time, and the 95th percentile of the runs' p95 [s]."""
+    rows, values = [], {}
+    for g in groups:
+        got = np.array(con.execute("SELECT step_time_median, step_time_p95 FROM runs WHERE method = ? AND "
+                                   "mode = ? AND step_time_median IS NOT NULL", g).fetchall(), dtype=float)
+        got = got.reshape(-1, 2)
+        values[g] = got[:, 0]
+        p95 = got[np.isfinite(got[:, 1]), 1]
+        rows.append({"method": g[0], "mode": g[1], "runs": len(got), "median": _quantile(got[:, 0], 0.5),
+                     "p95": _quantile(p95, 0.95)})
+    return rows, values
+
+
+def _success_map(con) -> list[dict[str, Any]]:
+    """One row per task, hardest first (least share of successful runs over all methods), then by name."""
+    tasks: dict[str, dict[str, Any]] = {}
+    for task_id, name, suite, method, mode, ok, n in con.execute(
+            "SELECT t.task_id, t.name, t.suite, r.method, r.mode, SUM(r.status = 'ok'), count(*) "
+            "FROM runs r JOIN tasks t ON t.task_id = r.task_id GROUP BY t.task_id, r.method, r.mode"):
+        row = tasks.setdefault(task_id, {"name": name, "suite": suite, "cells": {}, "ok": 0, "runs": 0})
+        row["cells"][(method, mode)] = (ok, n)
+        row["ok"] += ok
+        row["runs"] += n
+    return sorted(tasks.values(), key=lambda r: (r["ok"] / r["runs"], r["name"]))
+
+
+# A method's total on a task is the mean over its successful runs there (its seeds and parameter sets);
+# two totals within 1e-9 relative are a tie.
+_H2H_SQL = """
+WITH per AS (SELECT task_id, mode, method, AVG(total_joint_displacement) AS total FROM runs
+             WHERE status = 'ok' GROUP BY task_id, mode, method)
+SELECT a.mode, a.method, b.method, count(*),
+       SUM(a.total < b.total - 1e-9 * max(abs(a.total), abs(b.total))),
+       SUM(abs(a.total - b.total) <= 1e-9 * max(abs(a.total), abs(b.total)))
+FROM per a JOIN per b ON a.task_id = b.task_id AND a.mode = b.mode AND a.method != b.method
+GROUP BY a.mode, a.method, b.method
+"""
+
+
+def _head_to_head(con, modes):
+    out: dict[str, dict[tuple[str, str], tuple[int, int, int]]] = {m: {} for m in modes}
+    for mode, a, b, n, wins, ties in con.execute(_H2H_SQL):
+        out[mode][(a, b)] = (int(wins), int(ties), int(n))
+    return out
+
+
+_SWEPT_SQL = """
+SELECT r.method, j.key FROM runs r, json_each(r.params) j
+GROUP BY r.method, j.key HAVING count(DISTINCT j.value) > 1 ORDER BY r.method, j.key
+"""
+_SWEEP_SQL = """
+SELECT r.mode, j.value, j.type, count(*), SUM(r.status = 'ok'),
+       AVG(CASE WHEN r.status = 'ok' THEN r.total_joint_displacement END)
+FROM runs r, json_each(r.params) j WHERE r.method = ? AND j.key = ?
+GROUP BY r.mode, j.value ORDER BY r.mode, j.value
+"""
+
+
+def _sweeps(con) -> list[dict[str, Any]]:
+    """Each parameter that takes more than one value for a method: success and mean total per value."""
+    out = []
+    for method, key in _order_pairs(con.execute(_SWEPT_SQL).fetchall()):
+        rows = [{"mode": mode, "value": value if kind in ("integer", "real") else _json_text(value, kind),
+                 "numeric": kind in ("integer", "real"), "runs": n, "ok": ok, "rate": ok / n, "mean": mean}
+                for mode, value, kind, n, ok, mean in con.execute(_SWEEP_SQL, (method, key))]
+        modes = _order(sorted({r["mode"] for r in rows}), MODE_ORDER)
+        rows.sort(key=lambda r: (modes.index(r["mode"]), not r["numeric"],
+                                 r["value"] if r["numeric"] else 0, str(r["value"])))
+        out.append({"method": method, "key": key, "rows": rows})
+    return out
+
+
+def _order_pairs(pairs):
+    methods = _order(sorted({m for m, _ in pairs}), METHOD_ORDER)
+    return sorted(pairs, key=lambda p: (methods.index(p[0]), p[1]))
+
+
+def _json_text(value: Any, kind: str) -> str:
+    if kind in ("array", "object"):
+        return str(value)  # json_each gives nested values as JSON text
+    return json.dumps(value) if kind != "text" else str(value)
+
+
+# --------------------------------------------------------------------------------------------------
+# Figures (matplotlib's object API on the Agg canvas: no pyplot, no display)
+
+
+def method_colours(methods: Sequence[str]) -> dict[str, str]:
+    """The colour of each method: fixed for the known ones, the spare palette in order for the rest."""
+    spare = iter(_SPARE_COLOURS * (1 + len(methods) // len(_SPARE_COLOURS)))
+    return {m: _METHOD_COLOURS.get(m) or next(spare) for m in methods}
+
+
+def _figure(width: float, height: float):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    return fig
+
+
+def _save(fig, path: Path) -> None:
+    from mjredund.render import write_atomically
+
+    write_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI))
+
+
+def _panels(fig, modes: Sequence[str], **kw):
+    axes = fig.subplots(1, len(modes), squeeze=False, **kw)[0]
+    for ax, mode in zip(axes, modes, strict=True):
+        ax.set_title(_MODE_TITLES.get(mode, f"{mode} mode"), fontsize=11)
+    return axes
+
+
+def _outcome_figure(data: ReportData, colours, path: Path) -> None:
+    """Stacked bars per method and mode: the successful share and each failure cause, with the Wilson CI."""
+    fig = _figure(11, 1.2 + 0.45 * len(data.methods))
+    axes = _panels(fig, data.modes, sharey=True)
+    by = {(r["method"], r["mode"]): r for r in data.summary}
+    used = [c for c in CAUSES if any(r["causes"][c] for r in data.summary)]
+    y = np.arange(len(data.methods))
+    for ax, mode in zip(axes, data.modes, strict=True):
+        for i, m in enumerate(data.methods):
+            r = by.get((m, mode))
+            if r is None:
+                ax.text(1, i, "no runs ", va="center", ha="right", fontsize=9, color="0.4")
+                continue
+            left = r["rate"]
+            ax.barh(i, left, color=colours[m], height=0.7)
+            for c in used:
+                share = r["causes"][c] / r["runs"]
+                ax.barh(i, share, left=left, facecolor=_CAUSE_COLOURS[c], height=0.7, edgecolor="0.55", lw=0,
+                        hatch=_CAUSE_HATCH)
+                left += share
+            ax.errorbar(r["rate"], i, xerr=[[r["rate"] - r["lo"]], [r["hi"] - r["rate"]]], fmt="none",
+                        ecolor="black", capsize=3, lw=1)
+            ax.text(0.01, i, f"{100 * r['rate']:.0f} %", va="center", ha="left", fontsize=9, color="white",
+                    fontweight="bold")
+        ax.set_xlim(0, 1)
+        ax.xaxis.set_major_formatter(_percent_formatter())
+        ax.set_xlabel("share of runs")
+        ax.set_yticks(y, data.methods)
+        ax.set_ylim(len(y) - 0.5, -0.5)  # the first method on top (the axes are shared: no invert per panel)
+        ax.grid(axis="x", alpha=0.3)
+    from matplotlib.patches import Patch
+
+    handles = [Patch(color="0.55", label="succeeded (method colour), 95 % Wilson interval")] + [
+        Patch(facecolor=_CAUSE_COLOURS[c], edgecolor="0.55", hatch=_CAUSE_HATCH, lw=0, label=c) for c in used]
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 4), fontsize=9, frameon=False)
+    fig.suptitle("Outcome of every run: success rate and why the others failed", fontsize=13)
+    _save(fig, path)
+
+
+def _percent_formatter():
+    from matplotlib.ticker import PercentFormatter
+
+    return PercentFormatter(1.0)
+
+
+def _plain_formatter():
+    from matplotlib.ticker import FuncFormatter
+
+    return FuncFormatter(lambda v, _: f"{v:g}")
+
+
+def _boxes(ax, values: list[np.ndarray], colours: list[str], labels: list[str], *, vert: bool,
+           points: bool = True) -> None:
+    """Box plots (whiskers 5–95 %) with the runs as dots where there are few; empty entries are skipped."""
+    pos = [i for i, v in enumerate(values) if len(v)]
+    if pos:
+        bp = ax.boxplot([values[i] for i in pos], positions=pos, orientation="vertical" if vert else "horizontal",
+                        whis=(5, 95), showfliers=False, widths=0.6, patch_artist=True,
+                        medianprops={"color": "black", "lw": 1.5})
+        for patch, i in zip(bp["boxes"], pos, strict=True):
+            patch.set_facecolor(colours[i])
+            patch.set_alpha(0.55)
+        rng = np.random.default_rng(0)  # jitter only; the figure is the same on every run
+        for i in pos:
+            v = values[i]
+            if points and len(v) <= 400:
+                jit = i + rng.uniform(-0.18, 0.18, len(v))
+                xy = (jit, v) if vert else (v, jit)
+                ax.plot(*xy, "o", ms=3, color=colours[i], alpha=0.7, mec="none")
+    ticks = range(len(labels))
+    if vert:
+        ax.set_xticks(ticks, labels)
+        ax.set_xlim(-0.6, len(labels) - 0.4)
+    else:
+        ax.set_yticks(ticks, labels)
+        ax.set_ylim(len(labels) - 0.4, -0.6)
+    for i, v in enumerate(values):
+        if not len(v):
+            xy = (i, 0.5) if vert else (0.5, i)
+            ax.text(*xy, "no successful run", ha="center", va="center", fontsize=8, color="0.5",
+                    transform=ax.get_xaxis_transform() if vert else ax.get_yaxis_transform())
+
+
+def _gap_figure(data: ReportData, colours, path: Path) -> None:
+    kinds = [k for k in (True, False) if any(len(data.gap_values[(m, d, k)]) for m, d in data.groups)]
+    fig = _figure(11, 0.6 + len(kinds) * (0.9 + 0.4 * len(data.methods)))
+    axes = fig.subplots(len(kinds), len(data.modes), squeeze=False, sharex=True)
+    for row, known in zip(axes, kinds, strict=True):
+        for ax, mode in zip(row, data.modes, strict=True):
+            vals = [data.gap_values.get((m, mode, known), np.empty(0)) for m in data.methods]
+            _boxes(ax, vals, [colours[m] for m in data.methods], data.methods, vert=False)
+            ax.axvline(1.0, color="0.3", ls="--", lw=1)
+            ax.grid(axis="x", alpha=0.3)
+            what = "the task's optimum" if known else "the best total any method reached"
+            ax.set_title(f"{_MODE_TITLES.get(mode, mode)}\nΣ|Δθ| ÷ {what}", fontsize=10)
+    for ax in axes[-1]:
+        ax.set_xlabel("optimality gap (1 = optimal) [–]")
+    fig.suptitle("How far from the optimum: total joint displacement over the least possible (successful runs)",
+                 fontsize=13)
+    _save(fig, path)
+
+
+def _seeds_figure(data: ReportData, colours, path: Path) -> None:
+    groups = list(data.seed_totals)
+    stoch = _order(sorted({m for m, _ in groups}), METHOD_ORDER)
+    fig = _figure(11, 4.4)
+    axes = _panels(fig, data.modes, sharey=True)
+    for ax, mode in zip(axes, data.modes, strict=True):
+        per = {m: data.seed_totals.get((m, mode), {}) for m in stoch}
+        names = sorted({t for d in per.values() for t in d}, key=lambda t: (-max(len(d.get(t, ())) for d in
+                                                                                   per.values()), t))
+        names = sorted(names[:SEEDS_TASKS_SHOWN])
+        width = 0.8 / max(len(stoch), 1)
+        for j, m in enumerate(stoch):
+            vals = [per[m].get(t, np.empty(0)) for t in names]
+            pos = [i for i, v in enumerate(vals) if len(v)]
+            if not pos:
+                continue
+            off = -0.4 + width * (j + 0.5)
+            bp = ax.boxplot([vals[i] for i in pos], positions=[i + off for i in pos], widths=width * 0.8,
+                            whis=(0, 100), showfliers=False, patch_artist=True,
+                            medianprops={"color": "black", "lw": 1.5})
+            for patch in bp["boxes"]:
+                patch.set_facecolor(colours[m])
+                patch.set_alpha(0.55)
+            rng = np.random.default_rng(0)
+            for i in pos:
+                if len(vals[i]) <= 400:
+                    ax.plot(i + off + rng.uniform(-width * 0.3, width * 0.3, len(vals[i])), vals[i], "o", ms=2.5,
+                            color=colours[m], alpha=0.7, mec="none")
+            ax.plot([], [], "s", color=colours[m], alpha=0.55, label=m)
+        ax.set_xticks(range(len(names)), names, rotation=30 if len(names) > 4 else 0, ha="right"
+                      if len(names) > 4 else "center", fontsize=9)
+        ax.set_xlim(-0.6, max(len(names), 1) - 0.4)
+        ax.set_ylabel("total joint displacement Σ|Δθ| [rad]")
+        ax.grid(axis="y", alpha=0.3)
+        if stoch:
+            ax.legend(fontsize=8, loc="best")
+    fig.suptitle("Stochastic methods over seeds: total joint displacement per task (box: quartiles, "
+                 "whiskers: min–max)", fontsize=12)
+    _save(fig, path)
+
+
+def _step_figure(data: ReportData, colours, path: Path) -> None:
+    fig = _figure(11, 4.2)
+    axes = _panels(fig, data.modes, sharey=True)
+    for ax, mode in zip(axes, data.modes, strict=True):
+        vals = [data.step_values.get((m, mode), np.empty(0)) * 1e3 for m in data.methods]
+        vals = [v[v > 0] for v in vals]
+        _boxes(ax, vals, [colours[m] for m in data.methods], data.methods, vert=True)
+        ax.set_yscale("log")
+        ax.yaxis.set_major_formatter(_plain_formatter())
+        ax.set_ylabel("median step time of a run [ms] (log scale)")
+        ax.grid(axis="y", which="both", alpha=0.3)
+    fig.suptitle("Time per reference step (one dot per run; box: quartiles, whiskers: 5–95 %)", fontsize=13)
+    _save(fig, path)
+
+
+def _map_figure(data: ReportData, colours, path: Path) -> None:
+    from matplotlib import colormaps
+
+    cols = data.groups
+    n_tasks = len(data.tasks)
+    fig = _figure(min(3 + 1.0 * len(cols), 16), min(1.8 + 0.28 * n_tasks, 30))
+    ax = fig.subplots()
+    grid = np.full((n_tasks, len(cols)), np.nan)
+    for i, t in enumerate(data.tasks):
+        for j, g in enumerate(cols):
+            if g in t["cells"]:
+                ok, n = t["cells"][g]
+                grid[i, j] = ok / n
+    cmap = colormaps["RdYlGn"].copy()
+    cmap.set_bad("0.85")
+    im = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=1, aspect="auto", interpolation="nearest")
+    if n_tasks <= _MAP_ANNOTATE:
+        for i, t in enumerate(data.tasks):
+            for j, g in enumerate(cols):
+                if g in t["cells"]:
+                    ok, n = t["cells"][g]
+                    ax.text(j, i, f"{ok}/{n}", ha="center", va="center", fontsize=10 if n_tasks <= 12 else 8,
+                            color="white" if grid[i, j] < 0.2 or grid[i, j] > 0.85 else "black")
+    ax.set_xticks(range(len(cols)), [f"{m}\n{d}" for m, d in cols], fontsize=9)
+    for lab, (m, _) in zip(ax.get_xticklabels(), cols, strict=True):
+        lab.set_color(colours[m])
+        lab.set_fontweight("bold")
+    ax.xaxis.tick_top()
+    ax.set_yticks(range(n_tasks), [t["name"] for t in data.tasks], fontsize=8 if n_tasks <= 60 else 5)
+    ax.set_ylabel("task (hardest first)")
+    fig.colorbar(im, ax=ax, label="success rate", format=_percent_formatter(), shrink=0.8)
+    ax.set_title("Success per task and method (grey: not run)", fontsize=13)
+    _save(fig, path)
+
+
+def _h2h_figure(data: ReportData, path: Path) -> None:
+    from matplotlib import colormaps
+
+    fig = _figure(5.5 * len(data.modes), 1.6 + 0.75 * len(data.methods))
+    axes = _panels(fig, data.modes)
+    im = None
+    for ax, mode in zip(axes, data.modes, strict=True):
+        ms = data.methods
+        grid = np.full((len(ms), len(ms)), np.nan)
+        for i, a in enumerate(ms):
+            for j, b in enumerate(ms):
+                w, t, n = data.head_to_head[mode].get((a, b), (0, 0, 0))
+                if a == b:
+                    ax.text(j, i, "—", ha="center", va="center", fontsize=9, color="0.5")
+                elif n:
+                    grid[i, j] = w / n
+                    ax.text(j, i, f"{w}/{n}", ha="center", va="center", fontsize=9,
+                            color="white" if abs(grid[i, j] - 0.5) > 0.35 else "black")
+        cmap = colormaps["PuOr"].copy()
+        cmap.set_bad("0.92")
+        im = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=1)
+        ax.set_xticks(range(len(ms)), ms, rotation=30, ha="right", fontsize=9)
+        ax.set_yticks(range(len(ms)), ms, fontsize=9)
+        ax.set_xlabel("… than this method (column)")
+        ax.set_ylabel("this method (row) has the smaller total …")
+    fig.colorbar(im, ax=list(axes), label="share of the tasks both solved", format=_percent_formatter(),
+                 shrink=0.8)
+    fig.suptitle("Head to head: on the tasks both solved, how often the row beats the column", fontsize=12)
+    _save(fig, path)
+
+
+def _sweep_figure(sweep: dict[str, Any], colour: str, path: Path) -> None:
+    rows = sweep["rows"]
+    modes = _order(sorted({r["mode"] for r in rows}), MODE_ORDER)
+    numeric = all(r["numeric"] for r in rows)
+    cats = list(dict.fromkeys(str(r["value"]) for r in rows)) if not numeric else []
+    fig = _figure(11, 3.8)
+    axes = fig.subplots(1, 2)
+    styles = {"ccp": ("-", "o"), "links": ("--", "s")}
+    for mode in modes:
+        sel = [r for r in rows if r["mode"] == mode]
+        x = [r["value"] for r in sel] if numeric else [cats.index(str(r["value"])) for r in sel]
+        ls, mk = styles.get(mode, (":", "^"))
+        axes[0].plot(x, [r["rate"] for r in sel], ls=ls, marker=mk, color=colour, label=f"{mode} mode")
+        tot = [np.nan if r["mean"] is None else r["mean"] for r in sel]
+        axes[1].plot(x, tot, ls=ls, marker=mk, color=colour, label=f"{mode} mode")
+    for ax in axes:
+        ax.set_xlabel(f"{sweep['key']}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        if not numeric:
+            ax.set_xticks(range(len(cats)), cats)
+        else:
+            xs = np.array([r["value"] for r in rows], dtype=float)
+            if xs.min() > 0 and xs.max() / xs.min() >= 50:
+                ax.set_xscale("log")
+    axes[0].set_ylim(-0.03, 1.03)
+    axes[0].yaxis.set_major_formatter(_percent_formatter())
+    axes[0].set_ylabel("success rate")
+    axes[0].set_title("share of runs that succeeded", fontsize=10)
+    axes[1].set_ylabel("mean Σ|Δθ| of successful runs [rad]")
+    axes[1].set_title("total joint displacement", fontsize=10)
+    fig.suptitle(f"{sweep['method']}: effect of {sweep['key']}", fontsize=13, color=colour)
+    _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------------------
+# Tables: (caption, id, headers, rows of text cells) — the page and report.md show the same ones
+
+
+def _f(x: float | None, spec: str) -> str:
+    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def _pct(x: float | None) -> str:
+    return "–" if x is None or not math.isfinite(x) else f"{100 * x:.1f}"
+
+
+@dataclass
+class Table:
+    id: str
+    headers: list[str]
+    rows: list[list[str]]
+
+
+def summary_table(data: ReportData) -> Table:
+    causes = [c for c in CAUSES if c != OTHER or any(r["causes"][OTHER] for r in data.summary)]
+    rows = [[r["method"], r["mode"], str(r["runs"]), str(r["ok"]), _pct(r["rate"]),
+             f"{_pct(r['lo'])} – {_pct(r['hi'])}", *(str(r["causes"][c]) for c in causes)] for r in data.summary]
+    return Table("summary", ["method", "mode", "runs", "succeeded", "success rate [%]", "95 % Wilson interval [%]",
+                             *causes], rows)
+
+
+def gap_table(data: ReportData) -> Table:
+    rows = [[r["method"], r["mode"], str(r["known"]["n"]), _f(r["known"]["median"], ".3f"),
+             _f(r["known"]["max"], ".3f"), str(r["best"]["n"]), _f(r["best"]["median"], ".3f"),
+             _f(r["best"]["max"], ".3f")] for r in data.gap]
+    return Table("gap", ["method", "mode", "runs (optimum known)", "median gap", "max gap",
+                         "runs (optimum unknown)", "median gap to best", "max gap to best"], rows)
+
+
+def seeds_table(data: ReportData) -> Table:
+    many = len({r["params"] for r in data.seeds}) > 1
+    rows = [[r["method"], r["mode"], r["task"], *([r["params"]] if many else []), str(r["runs"]), str(r["ok"]),
+             _f(r["mean"], ".3f"), _f(r["sd"], ".3f"), _f(r["min"], ".3f"), _f(r["max"], ".3f")]
+            for r in data.seeds]
+    return Table("seeds", ["method", "mode", "task", *(["params"] if many else []), "seeds", "succeeded",
+                           "mean Σ|Δθ| [rad]", "sd [rad]", "min [rad]", "max [rad]"], rows)
+
+
+def step_table(data: ReportData) -> Table:
+    rows = [[r["method"], r["mode"], str(r["runs"]), _f(_ms(r["median"]), ".4g"), _f(_ms(r["p95"]), ".4g")]
+            for r in data.step]
+    return Table("steptime", ["method", "mode", "runs", "median step [ms]", "p95 step [ms]"], rows)
+
+
+def _ms(x: float | None) -> float | None:
+    return None if x is None else x * 1e3
+
+
+def success_map_table(data: ReportData) -> Table:
+    rows = [[t["name"], t["suite"] or "–",
+             *(f"{t['cells'][g][0]}/{t['cells'][g][1]}" if g in t["cells"] else "–" for g in data.groups),
+             f"{t['ok']}/{t['runs']}"] for t in data.tasks]
+    return Table("successmap", ["task", "suite", *(f"{m} {d}" for m, d in data.groups), "all"], rows)
+
+
+def head_to_head_table(data: ReportData, mode: str) -> Table:
+    ms = data.methods
+    rows = []
+    for a in ms:
+        cells = []
+        for b in ms:
+            w, _, n = data.head_to_head[mode].get((a, b), (0, 0, 0))
+            cells.append("–" if a == b or n == 0 else f"{w}/{n}")
+        rows.append([a, *cells])
+    return Table(f"h2h-{mode}", ["smaller total than →", *ms], rows)
+
+
+def sweep_table(sweep: dict[str, Any]) -> Table:
+    rows = [[r["mode"], _value_text(r["value"]), str(r["runs"]), _pct(r["rate"]), _f(r["mean"], ".3f")]
+            for r in sweep["rows"]]
+    return Table(f"sweep-{_slug(sweep['method'])}-{_slug(sweep['key'])}",
+                 ["mode", sweep["key"], "runs", "success rate [%]", "mean Σ|Δθ| [rad]"], rows)
+
+
+def _value_text(v: Any) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in text)
+
+
+def causes_table() -> Table:
+    rows = [[c, ", ".join(f"“{w}”" for w in words)] for c, words in CAUSE_KEYWORDS]
+    rows += [[SIMULATION, "a failed run matching none of the above whose simulation failed (sim_ok = 0)"],
+             [ERROR, "status error (an exception)"], [TIMEOUT, "status timeout"],
+             [OTHER, "a failed run matching none of the above"]]
+    return Table("causes", ["cause", "message contains (first rule that matches wins)"], rows)
+
+
+# --------------------------------------------------------------------------------------------------
+# Writing
+
+
+@dataclass
+class Section:
+    title: str
+    text: str
+    tables: list[tuple[str, Table]]  # (caption, table)
+    figures: list[tuple[str, str]]  # (file name, alt text)
+
+
+def sections(data: ReportData) -> list[Section]:
+    """The page's sections in order, each with its prose, tables and figure files."""
+    out = [Section("Success", "Runs per method and clearance mode, the share that met every requirement "
+                   "with its 95 % Wilson interval, and the failures grouped by cause (the table at the end "
+                   "says how a message is classified).",
+                   [("", summary_table(data))], [("outcome.png", "stacked bars of outcomes per method")])]
+    out.append(Section("Optimality gap", "A successful run's total joint displacement Σ|Δθ| divided by the "
+                       "task's optimum in that mode where it is known, otherwise by the least total any method "
+                       "reached on that task.", [("", gap_table(data))],
+                       [("gap.png", "box plots of the optimality gap per method")]))
+    if data.seeds:
+        out.append(Section("Over seeds", "For the stochastic methods (their runs carry seeds): the total joint "
+                           "displacement of the successful runs per task, across seeds. The figure shows the "
+                           f"{SEEDS_TASKS_SHOWN} tasks with the most seeds at most.", [("", seeds_table(data))],
+                           [("seeds.png", "box plots of totals over seeds per task")]))
+    else:
+        out.append(Section("Over seeds", "No stochastic method (no run with a seed) in this database.", [], []))
+    out.append(Section("Step time", "Per run the database holds the median and the 95th percentile of its "
+                       "step times; the table gives the median over runs of the run medians and the 95th "
+                       "percentile over runs of the run p95s.", [("", step_table(data))],
+                       [("steptime.png", "box plots of step times, log scale")]))
+    fail_all = [t["name"] for t in data.tasks if t["ok"] == 0]
+    text = ("Successful runs over runs, per task and method × mode; the tasks on which every run failed: "
+            + (", ".join(fail_all) if fail_all else "none") + ".")
+    out.append(Section("Task × method success", text, [("", success_map_table(data))],
+                       [("successmap.png", "heat map of success per task and method")]))
+    h2h = [(f"{mode} mode: the row's total is smaller than the column's on w of n tasks both solved",
+            head_to_head_table(data, mode)) for mode in data.modes]
+    out.append(Section("Head to head", "A method's total on a task is the mean Σ|Δθ| over its successful runs "
+                       "there; totals within 1e-9 relative are ties (in n, in neither w).", h2h,
+                       [("h2h.png", "head-to-head matrices")]))
+    if data.sweeps:
+        out.append(Section("Swept parameters", "Each parameter that takes more than one value for a method: "
+                           "success rate and mean total of the successful runs against its value (over all "
+                           "tasks of the database).",
+                           [(f"{s['method']}: {s['key']}", sweep_table(s)) for s in data.sweeps],
+                           [(_sweep_png(s), f"{s['method']} against {s['key']}") for s in data.sweeps]))
+    else:
+        out.append(Section("Swept parameters", "No parameter takes more than one value for any method.", [], []))
+    out.append(Section("How failures are classified", "From the run's status and the message of the first "
+                       "requirement it broke.", [("", causes_table())], []))
+    return out
+
+
+def _sweep_png(sweep: dict[str, Any]) -> str:
+    return f"sweep-{_slug(sweep['method'])}-{_slug(sweep['key'])}.png"
+
+
+def write_figures(data: ReportData, out: Path, progress: Callable[[str], None] = lambda _: None) -> list[Path]:
+    """Every figure of the page as a PNG in ``out``; returns their paths."""
+    colours = method_colours(data.methods)
+    jobs: list[tuple[str, Callable[[Path], None]]] = [
+        ("outcome.png", lambda p: _outcome_figure(data, colours, p)),
+        ("gap.png", lambda p: _gap_figure(data, colours, p)),
+        ("steptime.png", lambda p: _step_figure(data, colours, p)),
+        ("successmap.png", lambda p: _map_figure(data, colours, p)),
+        ("h2h.png", lambda p: _h2h_figure(data, p)),
+    ]
+    if data.seeds:
+        jobs.append(("seeds.png", lambda p: _seeds_figure(data, colours, p)))
+    for s in data.sweeps:
+        jobs.append((_sweep_png(s), lambda p, s=s: _sweep_figure(s, colours[s["method"]], p)))
+    paths = []
+    for name, job in jobs:
+        progress(f"figure {name}")
+        job(out / name)
+        paths.append(out / name)
+    return paths
+
+
+_CSS = """
+body { font: 15px/1.45 system-ui, -apple-system, "Segoe UI", sans-serif; color: #222; margin: 0 auto;
+       max-width: 1150px; padding: 1.5em; }
+h1 { font-size: 1.6em; margin-bottom: 0.2em; } h2 { margin-top: 1.8em; border-bottom: 1px solid #ddd; }
+p.meta { color: #666; margin-top: 0; }
+table { border-collapse: collapse; margin: 0.6em 0 1em; font-size: 13px; }
+th, td { padding: 3px 8px; border-bottom: 1px solid #e4e4e4; text-align: right; white-space: nowrap; }
+th { background: #f3f3f3; white-space: normal; vertical-align: bottom; max-width: 9em; }
+.text { text-align: left; }
+div.wide { overflow-x: auto; max-width: 100%; }
+tr:nth-child(even) td { background: #fafafa; }
+img { max-width: 100%; height: auto; display: block; margin: 0.8em 0; }
+figure { margin: 0; } .caption { font-weight: 600; margin-top: 1em; }
+details summary { cursor: pointer; color: #245; }
+.swatch { display: inline-block; width: 0.8em; height: 0.8em; border-radius: 2px; margin-right: 0.3em; }
+"""
+_FOLD = 30  # tables longer than this many rows are folded away (<details>)
+
+
+def _html_table(table: Table, colours: dict[str, str]) -> str:
+    # A column of numbers is right-aligned, header included; any other column reads from the left.
+    text_col = [not all(_numberish(r[j]) for r in table.rows) for j in range(len(table.headers))]
+    cls = [' class="text"' if t else "" for t in text_col]
+    head = "".join(f"<th{c}>{html.escape(h)}</th>" for h, c in zip(table.headers, cls, strict=True))
+    body = []
+    for row in table.rows:
+        cells = []
+        for j, c in enumerate(row):
+            text = html.escape(c)
+            if j == 0 and c in colours:
+                text = f'<span class="swatch" style="background:{colours[c]}"></span>{text}'
+            cells.append(f"<td{cls[j]}>{text}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    out = (f'<div class="wide"><table id="{table.id}"><thead><tr>{head}</tr></thead>'
+           f'<tbody>{"".join(body)}</tbody></table></div>')
+    if len(table.rows) > _FOLD:
+        out = f"<details><summary>{len(table.rows)} rows</summary>{out}</details>"
+    return out
+
+
+def _numberish(text: str) -> bool:
+    return text == "–" or (bool(text) and (text[0].isdigit() or (text[0] in "-." and text[1:2].isdigit())))
+
+
+def render_html(data: ReportData, secs: list[Section]) -> str:
+    colours = method_colours(data.methods)
+    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+             '<meta name="viewport" content="width=device-width, initial-scale=1">',
+             '<link rel="icon" href="data:,">',  # no favicon request: a static page asks for nothing
+             f"<title>Benchmark report — {html.escape(data.source)}</title>", f"<style>{_CSS}</style></head><body>",
+             f"<h1>Benchmark report</h1><p class=\"meta\">{html.escape(_meta(data))}</p>"]
+    parts.append("<nav>" + " · ".join(f'<a href="#{_slug(s.title)}">{html.escape(s.title)}</a>' for s in secs)
+                 + "</nav>")
+    for s in secs:
+        parts.append(f'<h2 id="{_slug(s.title)}">{html.escape(s.title)}</h2><p>{html.escape(s.text)}</p>')
+        for name, alt in s.figures:
+            parts.append(f'<figure><img src="{html.escape(name)}" alt="{html.escape(alt)}"></figure>')
+        for caption, table in s.tables:
+            if caption:
+                parts.append(f'<p class="caption">{html.escape(caption)}</p>')
+            parts.append(_html_table(table, colours))
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"
+
+
+def _meta(data: ReportData) -> str:
+    c = data.counts
+    return (f"{data.source}: {c['runs']} runs of {c['methods']} methods on {c['tasks']} tasks, "
+            f"modes {', '.join(data.modes)}; mjredund {', '.join(data.versions)}")
+
+
+def render_markdown(data: ReportData, secs: list[Section]) -> str:
+    parts = ["# Benchmark report", "", _meta(data), ""]
+    for s in secs:
+        parts += [f"## {s.title}", "", s.text, ""]
+        for name, alt in s.figures:
+            parts += [f"![{alt}]({name})", ""]
+        for caption, table in s.tables:
+            if caption:
+                parts += [f"**{caption}**", ""]
+            parts += [markdown_table(table.headers, table.rows), ""]
+    return "\n".join(parts)
+
+
+def write_report(data: ReportData, out: str | Path, progress: Callable[[str], None] = lambda _: None) -> Path:
+    """Write ``out/index.html``, ``out/report.md`` and the figures beside them; returns the page's path."""
+    from mjredund.render import write_atomically
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    secs = sections(data)
+    write_figures(data, out, progress)
+    page = out / "index.html"
+    write_atomically(out / "report.md", lambda tmp: tmp.write_text(render_markdown(data, secs), encoding="utf-8"))
+    write_atomically(page, lambda tmp: tmp.write_text(render_html(data, secs), encoding="utf-8"))
+    return page

@@ -1,0 +1,77 @@
+"""Write the benchmark report of a results database: DIR/index.html (a static page, figures as PNG
+files beside it) and DIR/report.md with the same tables.
+
+Exit status: 0 when the report was written, 2 for bad input (a missing file, not a results database,
+another schema version, no runs, an output folder that cannot be written), with nothing created.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+from typing import NoReturn
+
+from mjredund.errors import MjRedundError, ParameterError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, not the usage block
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser(prog: str = "report.py") -> argparse.ArgumentParser:
+    p = _Parser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("db", metavar="DB", help="results database (SQLite) written by a sweep")
+    p.add_argument("--out", default="report", metavar="DIR", help="output folder (default: %(default)s/)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def main(argv: list[str] | None = None, prog: str = "report.py") -> int:
+    args = build_parser(prog).parse_args(argv)
+    try:
+        return _run(args)
+    except MjRedundError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _run(args: argparse.Namespace) -> int:
+    from mjredund import report, resultsdb
+
+    def progress(text: str) -> None:
+        if not args.quiet:
+            print(f"report: {text}", file=sys.stderr, flush=True)
+
+    out = Path(args.out)
+    _check_out(out)
+    t0 = time.perf_counter()
+    con = resultsdb.open_existing(args.db)
+    try:
+        progress(f"aggregating {args.db}…")
+        data = report.collect(con, source=Path(args.db).name)
+    finally:
+        con.close()
+    page = report.write_report(data, out, progress)  # the folder only now: the database is known good
+    progress(f"done in {time.perf_counter() - t0:.1f} s")
+    print(f"wrote {page} and {out / 'report.md'}")
+    return 0
+
+
+def _check_out(out: Path) -> None:
+    """Refuse, before reading anything, an output place that cannot become a writable folder."""
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"--out must name a folder, '{out}' is a file")
+    parent = next((p for p in [out, *out.parents] if p.exists()), Path("."))
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise ParameterError(f"--out: folder '{parent}' is not writable")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
