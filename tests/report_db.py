@@ -7,6 +7,7 @@ made for is returned beside it, so that a test can count causes without the repo
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 from pathlib import Path
 
@@ -52,6 +53,7 @@ _STEP_TIME = {"gpm-mxdc": 2e-4, "gpm-rpf": 2.5e-4, "ejm": 5e-5, "ga": 2e-2, "opt
 def make_db(path: str | Path, seed: int = 0) -> list[dict]:
     """Fill a results database at ``path``; returns the runs as dicts with the ``cause`` they were made for."""
     rng = np.random.default_rng(seed)
+    causes = itertools.cycle(FAILURES)  # in turn, so that every cause occurs
     con = resultsdb.create(path)
     runs = []
     with con:
@@ -63,7 +65,7 @@ def make_db(path: str | Path, seed: int = 0) -> list[dict]:
             for mode, optimum in (("ccp", opt_ccp), ("links", opt_links)):
                 base = optimum if optimum is not None else 10.0 + len(name) * 0.3
                 for method, seed_, params in _plan(optimum is not None):
-                    runs.append(_insert(con, rng, task_id, name, mode, method, seed_, params, base, hard))
+                    runs.append(_insert(con, rng, causes, task_id, name, mode, method, seed_, params, base, hard))
     con.close()
     return runs
 
@@ -81,10 +83,10 @@ def _plan(optimum_known: bool):
         yield "optimal", None, {"grid": 720}
 
 
-def _insert(con, rng, task_id, task, mode, method, seed, params, base, hard) -> dict:
+def _insert(con, rng, causes, task_id, task, mode, method, seed, params, base, hard) -> dict:
     failed = rng.random() < (hard if method != "optimal" else 0.0)
     if failed:
-        cause, status, message = FAILURES[rng.integers(len(FAILURES))]
+        cause, status, message = next(causes)
     else:
         cause, status, message = None, "ok", "ok"
     total = base * (1 + _GAP[method] * (1 + 0.3 * rng.standard_normal()) ** 2 * (method != "optimal"))

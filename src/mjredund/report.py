@@ -524,8 +524,7 @@ def _map_figure(data: ReportData, colours, path: Path) -> None:
             if g in t["cells"]:
                 ok, n = t["cells"][g]
                 grid[i, j] = ok / n
-    cmap = colormaps["RdYlGn"].copy()
-    cmap.set_bad("0.85")
+    cmap = colormaps["RdYlGn"].with_extremes(bad="0.85")
     im = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=1, aspect="auto", interpolation="nearest")
     if n_tasks <= _MAP_ANNOTATE:
         for i, t in enumerate(data.tasks):
@@ -564,8 +563,7 @@ def _h2h_figure(data: ReportData, path: Path) -> None:
                     grid[i, j] = w / n
                     ax.text(j, i, f"{w}/{n}", ha="center", va="center", fontsize=9,
                             color="white" if abs(grid[i, j] - 0.5) > 0.35 else "black")
-        cmap = colormaps["PuOr"].copy()
-        cmap.set_bad("0.92")
+        cmap = colormaps["PuOr"].with_extremes(bad="0.92")
         im = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=1)
         ax.set_xticks(range(len(ms)), ms, rotation=30, ha="right", fontsize=9)
         ax.set_yticks(range(len(ms)), ms, fontsize=9)
@@ -870,7 +868,7 @@ def render_markdown(data: ReportData, secs: list[Section]) -> str:
         for caption, table in s.tables:
             if caption:
                 parts += [f"**{caption}**", ""]
-            parts += [markdown_table(table.headers, table.rows), ""]
+            parts += [f"<!-- table {table.id} -->", markdown_table(table.headers, table.rows), ""]
     return "\n".join(parts)
 
 

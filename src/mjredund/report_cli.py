@@ -54,10 +54,10 @@ def _run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     con = resultsdb.open_existing(args.db)
     try:
-        progress(f"aggregating {args.db}…")
         data = report.collect(con, source=Path(args.db).name)
     finally:
         con.close()
+    progress(f"aggregated {data.counts['runs']} runs in {time.perf_counter() - t0:.1f} s")
     page = report.write_report(data, out, progress)  # the folder only now: the database is known good
     progress(f"done in {time.perf_counter() - t0:.1f} s")
     print(f"wrote {page} and {out / 'report.md'}")

@@ -1,0 +1,341 @@
+"""The benchmark report: its tables against figures computed here from the raw rows, and the page in Chromium."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import sqlite3
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+from report_db import FAILURES, TASKS, make_db
+from scipy.stats import binomtest
+
+from mjredund import report, resultsdb
+from mjredund.report_cli import main
+
+CAUSE_HEADERS = [c for c in report.CAUSES if c != report.OTHER]
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """A small database, its rows as made (with the cause each failure was made for), and its report."""
+    tmp = tmp_path_factory.mktemp("report")
+    runs = make_db(tmp / "runs.db", seed=3)
+    assert main([str(tmp / "runs.db"), "--out", str(tmp / "out"), "--quiet"]) == 0
+    return runs, tmp / "out"
+
+
+# ---------------------------------------------------------------------------------------------
+# What the tables must say, computed from the rows alone (no SQL of the report's, no classifier)
+
+
+def _groups(runs, *keys):
+    out = defaultdict(list)
+    for r in runs:
+        out[tuple(r[k] for k in keys)].append(r)
+    return out
+
+
+def _ok(rs):
+    return [r for r in rs if r["status"] == "ok"]
+
+
+def expected_tables(runs) -> dict[str, dict[tuple, dict[str, object]]]:
+    """table id -> row key (its first cells) -> header -> value (number, (lo, hi) or text)."""
+    out: dict[str, dict[tuple, dict[str, object]]] = {}
+    summary = {}
+    for g, rs in _groups(runs, "method", "mode").items():
+        k, n = len(_ok(rs)), len(rs)
+        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        causes = Counter(r["cause"] for r in rs if r["cause"])
+        summary[g] = {"runs": n, "succeeded": k, "success rate [%]": 100 * k / n,
+                      "95 % Wilson interval [%]": (100 * ci.low, 100 * ci.high),
+                      **{c: causes[c] for c in CAUSE_HEADERS}}
+    out["summary"] = summary
+
+    optimum = {(name, "ccp"): o_ccp for name, _, o_ccp, _, _ in TASKS} | {
+        (name, "links"): o_links for name, _, _, o_links, _ in TASKS}
+    best = {g: min(r["total_joint_displacement"] for r in _ok(rs)) for g, rs in _groups(runs, "task", "mode").items()
+            if _ok(rs)}
+    gap = {}
+    for g, rs in _groups(runs, "method", "mode").items():
+        known = [r["total_joint_displacement"] / optimum[(r["task"], r["mode"])] for r in _ok(rs)
+                 if optimum[(r["task"], r["mode"])] is not None]
+        other = [r["total_joint_displacement"] / best[(r["task"], r["mode"])] for r in _ok(rs)
+                 if optimum[(r["task"], r["mode"])] is None]
+        gap[g] = {"runs (optimum known)": len(known), "median gap": _median(known), "max gap": _max(known),
+                  "runs (optimum unknown)": len(other), "median gap to best": _median(other),
+                  "max gap to best": _max(other)}
+    out["gap"] = gap
+
+    seeds = {}
+    for g, rs in _groups([r for r in runs if r["method"] == "ga"], "method", "mode", "task").items():
+        tot = np.array([r["total_joint_displacement"] for r in _ok(rs)])
+        seeds[g] = {"seeds": len(rs), "succeeded": len(tot), "mean Σ|Δθ| [rad]": tot.mean() if len(tot) else None,
+                    "sd [rad]": tot.std(ddof=1) if len(tot) > 1 else None, "min [rad]": _min(tot),
+                    "max [rad]": _max(tot)}
+    out["seeds"] = seeds
+
+    step = {}
+    for g, rs in _groups(runs, "method", "mode").items():
+        timed = [r for r in rs if r["step_time_median"] is not None]
+        step[g] = {"runs": len(timed),
+                   "median step [ms]": 1e3 * np.median([r["step_time_median"] for r in timed]),
+                   "p95 step [ms]": 1e3 * np.percentile([r["step_time_p95"] for r in timed], 95)}
+    out["steptime"] = step
+
+    cells = _groups(runs, "task", "method", "mode")
+    success = {}
+    for (task,), rs in _groups(runs, "task").items():
+        row = {f"{m} {d}": f"{len(_ok(cells[(task, m, d)]))}/{len(cells[(task, m, d)])}" if (task, m, d) in cells
+               else "–" for m in report.METHOD_ORDER for d in ("ccp", "links")}
+        success[(task,)] = {**row, "all": f"{len(_ok(rs))}/{len(rs)}"}
+    out["successmap"] = success
+
+    per = {g: np.mean([r["total_joint_displacement"] for r in _ok(rs)])
+           for g, rs in _groups(runs, "task", "mode", "method").items() if _ok(rs)}
+    for mode in ("ccp", "links"):
+        table = {}
+        for a in report.METHOD_ORDER:
+            row = {}
+            for b in report.METHOD_ORDER:
+                both = [t for t, d, m in per if d == mode and m == a and (t, mode, b) in per]
+                wins = sum(per[(t, mode, a)] < per[(t, mode, b)] - 1e-9 * per[(t, mode, a)] for t in both)
+                row[b] = "–" if a == b or not both else f"{wins}/{len(both)}"
+            table[(a,)] = row
+        out[f"h2h-{mode}"] = table
+
+    sweep = {}
+    for (mode, params), rs in _groups([r for r in runs if r["method"] == "gpm-rpf"], "mode", "params").items():
+        eta = float(re.search(r'"eta": ([0-9.]+)', params).group(1))
+        tot = [r["total_joint_displacement"] for r in _ok(rs)]
+        sweep[(mode, f"{eta:g}")] = {"runs": len(rs), "success rate [%]": 100 * len(tot) / len(rs),
+                                     "mean Σ|Δθ| [rad]": np.mean(tot) if tot else None}
+    out["sweep-gpm_rpf-eta"] = sweep
+    return out
+
+
+def _median(v):
+    return float(np.median(v)) if len(v) else None
+
+
+def _max(v):
+    return float(np.max(v)) if len(v) else None
+
+
+def _min(v):
+    return float(np.min(v)) if len(v) else None
+
+
+KEY_COLUMNS = {"summary": 2, "gap": 2, "seeds": 3, "steptime": 2, "successmap": 1, "h2h-ccp": 1, "h2h-links": 1,
+               "sweep-gpm_rpf-eta": 2}
+
+
+def check_tables(shown: dict[str, tuple[list[str], list[list[str]]]], runs) -> int:
+    """Every expected row and cell in the tables ``shown`` (id -> headers, rows of cell text); returns
+    the number of cells compared."""
+    compared = 0
+    for tid, rows in expected_tables(runs).items():
+        headers, cells = shown[tid]
+        k = KEY_COLUMNS[tid]
+        got = {tuple(c[:k]): dict(zip(headers, c, strict=True)) for c in cells}
+        if tid == "successmap":  # methods that are not in the database have no column
+            rows = {key: {h: v for h, v in row.items() if h in headers} for key, row in rows.items()}
+        if tid.startswith("h2h"):
+            rows = {key: {h: v for h, v in row.items() if h in headers} for key, row in rows.items()
+                    if key[0] in {c[0] for c in cells}}
+        assert set(got) == set(rows), tid
+        for key, want in rows.items():
+            for header, value in want.items():
+                _same(got[key][header], value, f"{tid} {key} {header}")
+                compared += 1
+    return compared
+
+
+def _same(text: str, want, where: str) -> None:
+    if want is None:
+        assert text == "–", where
+    elif isinstance(want, tuple):
+        lo, hi = (float(x) for x in text.split("–"))
+        assert abs(lo - want[0]) <= 0.05 + 1e-9 and abs(hi - want[1]) <= 0.05 + 1e-9, where
+    elif isinstance(want, str):
+        assert text == want, where
+    elif isinstance(want, int | np.integer):
+        assert int(text) == want, where
+    else:
+        value = float(text)
+        decimals = len(text.split(".")[1]) if "." in text else 0
+        if "e" in text or decimals == 0 and abs(want) >= 1e4:
+            assert value == pytest.approx(want, rel=5e-4), where
+        else:  # shown rounded to the digits printed: within half a unit of the last one
+            assert abs(value - want) <= 0.5 * 10**-decimals * (1 + 1e-9) + 1e-12, f"{where}: {text} vs {want}"
+
+
+def markdown_tables(text: str) -> dict[str, tuple[list[str], list[list[str]]]]:
+    out = {}
+    for m in re.finditer(r"<!-- table (\S+) -->\n((?:\|.*\|\n?)+)", text):
+        lines = [ln for ln in m.group(2).strip().split("\n") if not re.fullmatch(r"\|[-:|]+\|", ln)]
+        rows = [[c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", ln)[1:-1]] for ln in lines]
+        out[m.group(1)] = (rows[0], rows[1:])
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("cause", "status", "message"), FAILURES)
+def test_failure_causes_from_the_contract_wording(cause, status, message):
+    assert report.failure_cause(status, message, 1) == cause
+
+
+def test_failure_cause_edges():
+    assert report.failure_cause("ok", "ok", 1) is None
+    assert report.failure_cause("timeout", "step 3: a joint would jump 12°", None) == report.TIMEOUT
+    assert report.failure_cause("failed", "something new", 0) == report.SIMULATION  # by sim_ok alone
+    assert report.failure_cause("failed", "something new", 1) == report.OTHER
+    assert report.failure_cause("failed", None, None) == report.OTHER
+    # The optimum's dead end names the 10° bound; it is no jump.
+    assert report.failure_cause("failed", "step 4: no configuration meets the pose within 10° per joint",
+                                1) == report.NO_STEP
+
+
+def test_wilson_interval_against_known_and_independent_values():
+    lo, hi = report.wilson_interval(8, 10)
+    assert (round(float(lo), 4), round(float(hi), 4)) == (0.4902, 0.9433)  # Newcombe (1998), table I
+    k = np.array([0, 1, 17, 50, 99, 100])
+    n = np.array([10, 40, 23, 100, 100, 100])
+    lo, hi = report.wilson_interval(k, n)
+    for i in range(len(k)):
+        ci = binomtest(int(k[i]), int(n[i])).proportion_ci(confidence_level=0.95, method="wilson")
+        assert lo[i] == pytest.approx(ci.low, abs=1e-12) and hi[i] == pytest.approx(ci.high, abs=1e-12)
+    assert np.isnan(report.wilson_interval(0, 0)[0])
+
+
+def test_markdown_tables_hold_the_database_figures(built):
+    runs, out = built
+    shown = markdown_tables((out / "report.md").read_text())
+    assert check_tables(shown, runs) > 300
+    # every cause of the test database occurs, so each column is exercised
+    headers, rows = shown["summary"]
+    for c in CAUSE_HEADERS:
+        assert sum(int(r[headers.index(c)]) for r in rows) > 0, c
+    assert "impossible" in (out / "report.md").read_text().split("every run failed:")[1].split("\n")[0]
+
+
+def test_figures_are_written_and_referenced(built):
+    _, out = built
+    page = (out / "index.html").read_text()
+    names = re.findall(r'<img src="([^"]+)"', page)
+    assert {"outcome.png", "gap.png", "seeds.png", "steptime.png", "successmap.png", "h2h.png",
+            "sweep-gpm_rpf-eta.png"} <= set(names)
+    for name in names:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not re.search(r'(src|href)="(https?:)?//', page)  # nothing from the network
+
+
+def test_page_in_chromium(built, tmp_path):
+    runs, out = built
+    sync_playwright = _browser_or_skip()
+    args = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+    errors = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=_chromium(), args=args)
+        try:
+            page = browser.new_page(viewport={"width": 1250, "height": 900})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto((out / "index.html").resolve().as_uri(), wait_until="load")
+            images = page.evaluate("() => [...document.images].map(i => [i.getAttribute('src'), i.complete, "
+                                   "i.naturalWidth, i.naturalHeight])")
+            tables = page.evaluate("""() => Object.fromEntries([...document.querySelectorAll('table')].map(t =>
+                [t.id, [[...t.querySelectorAll('thead th')].map(c => c.textContent.trim()),
+                        [...t.querySelectorAll('tbody tr')].map(r => [...r.children].map(
+                            c => c.textContent.trim()))]]))""")
+            page.screenshot(path=str(tmp_path / "report.png"), full_page=True)
+        finally:
+            browser.close()
+    assert len(images) >= 7
+    for src, complete, width, height in images:
+        assert complete and width > 0 and height > 0, src
+    assert errors == []
+    assert check_tables({k: (v[0], v[1]) for k, v in tables.items()}, runs) > 300
+    assert (tmp_path / "report.png").stat().st_size > 10_000
+
+
+def _chromium() -> str:
+    return shutil.which("chromium") or "/usr/bin/chromium"
+
+
+def _browser_or_skip():
+    """Playwright's sync API; skipped without a browser, except in CI (CI=true), where it must run."""
+    ci = os.environ.get("CI", "").lower() == "true"
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        if ci:
+            raise
+        pytest.skip("playwright is not installed")
+    if not Path(_chromium()).exists():
+        if ci:
+            pytest.fail("CI=true but there is no chromium to open the report in")
+        pytest.skip("no chromium installed")
+    return sync_playwright
+
+
+# ---------------------------------------------------------------------------------------------
+# Bad input: one line on stderr, exit 2, nothing created
+
+
+def _refused(argv, capsys, out: Path) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("report.py: error: "), err
+    assert not out.exists()
+    return err
+
+
+def test_missing_file(tmp_path, capsys):
+    err = _refused([str(tmp_path / "nope.db"), "--out", str(tmp_path / "out")], capsys, tmp_path / "out")
+    assert "not found" in err
+
+
+def test_empty_database(tmp_path, capsys):
+    resultsdb.create(tmp_path / "empty.db").close()
+    err = _refused([str(tmp_path / "empty.db"), "--out", str(tmp_path / "out")], capsys, tmp_path / "out")
+    assert "no runs" in err
+
+
+def test_other_schema_version(tmp_path, capsys):
+    make_db(tmp_path / "old.db")
+    con = sqlite3.connect(tmp_path / "old.db")
+    con.execute(f"PRAGMA user_version = {resultsdb.SCHEMA_VERSION + 1}")
+    con.close()
+    err = _refused([str(tmp_path / "old.db"), "--out", str(tmp_path / "out")], capsys, tmp_path / "out")
+    assert "schema version" in err
+
+
+def test_not_a_database(tmp_path, capsys):
+    (tmp_path / "notes.db").write_text("not sqlite " * 100)
+    err = _refused([str(tmp_path / "notes.db"), "--out", str(tmp_path / "out")], capsys, tmp_path / "out")
+    assert "not a results database" in err
+
+
+def test_output_is_a_file(tmp_path, capsys):
+    make_db(tmp_path / "runs.db")
+    (tmp_path / "out").write_text("")
+    assert main([str(tmp_path / "runs.db"), "--out", str(tmp_path / "out")]) == 2
+    assert "is a file" in capsys.readouterr().err
+
+
+def test_interval_covers_the_rate(built):
+    runs, out = built
+    headers, rows = markdown_tables((out / "report.md").read_text())["summary"]
+    for r in rows:
+        rate = float(r[headers.index("success rate [%]")])
+        lo, hi = (float(x) for x in r[headers.index("95 % Wilson interval [%]")].split("–"))
+        assert lo <= rate <= hi and (lo > 0 or rate == 0) and (hi < 100 or rate == 100)
