@@ -45,20 +45,9 @@ CAUSE_KEYWORDS: tuple[tuple[str, tuple[str, ...]], ...] = (
 # matches no keyword but whose simulation failed (sim_ok = 0) is a tracking failure, else "other".
 CAUSES = (ENTERED, NO_STEP, EPS_D, JUMP, SIMULATION, ERROR, TIMEOUT, OTHER)
 
-# One colour per method, the same in every figure; methods not listed take the next free colours.
-METHOD_ORDER = ("gpm-mxdc", "gpm-rpf", "ejm", "ga", "optimal")
-_METHOD_COLOURS = {"gpm-mxdc": "#1f77b4", "gpm-rpf": "#ff7f0e", "ejm": "#2ca02c", "ga": "#d62728",
-                   "optimal": "#404040"}
-_SPARE_COLOURS = ("#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#7f7f7f")
-# Failures in pale, hatched colours so that the saturated method colour always means "succeeded".
-_CAUSE_COLOURS = {ENTERED: "#fbb4ae", NO_STEP: "#decbe4", EPS_D: "#fed9a6", JUMP: "#ffffcc",
-                  SIMULATION: "#b3cde3", ERROR: "#bdbdbd", TIMEOUT: "#e5e5e5", OTHER: "#e5d8bd"}
-_CAUSE_HATCH = "///"
+METHOD_ORDER = ("gpm-mxdc", "gpm-rpf", "ejm", "ga", "optimal")  # the paper's order, then the optimum
 MODE_ORDER = ("ccp", "links")
-_MODE_TITLES = {"ccp": "ccp mode (control points, the paper's)", "links": "links mode (whole link geometry)"}
-DPI = 100
 SEEDS_TASKS_SHOWN = 12  # tasks in the over-seeds figure (those with the most seeds); the table has all
-_MAP_ANNOTATE = 40  # the success map prints k/n in its cells up to this many tasks
 
 
 def cause_sql(status: str = "status", message: str = "message", sim_ok: str = "sim_ok") -> str:
@@ -129,8 +118,8 @@ def collect(con: sqlite3.Connection, source: str = "") -> ReportData:
     if runs == 0:
         raise MjRedundError(f"{source or 'the database'}: no runs to report")
     groups = _order_groups(con.execute("SELECT DISTINCT method, mode FROM runs").fetchall())
-    methods = _order(sorted({m for m, _ in groups}), METHOD_ORDER)
-    modes = _order(sorted({d for _, d in groups}), MODE_ORDER)
+    methods = ordered(sorted({m for m, _ in groups}), METHOD_ORDER)
+    modes = ordered(sorted({d for _, d in groups}), MODE_ORDER)
     counts = {"runs": runs, "tasks": con.execute("SELECT count(DISTINCT task_id) FROM runs").fetchone()[0],
               "methods": len(methods)}
     versions = [r[0] for r in con.execute("SELECT DISTINCT version FROM runs ORDER BY version")]
@@ -142,14 +131,15 @@ def collect(con: sqlite3.Connection, source: str = "") -> ReportData:
                       _sweeps(con), methods, modes)
 
 
-def _order(items: Sequence[str], preferred: Sequence[str]) -> list[str]:
+def ordered(items: Sequence[str], preferred: Sequence[str]) -> list[str]:
+    """``items`` in the order of ``preferred``, the others after them alphabetically."""
     rank = {name: i for i, name in enumerate(preferred)}
     return sorted(items, key=lambda x: (rank.get(x, len(rank)), x))
 
 
 def _order_groups(pairs: Sequence[tuple[str, str]]) -> list[tuple[str, str]]:
-    methods = _order(sorted({m for m, _ in pairs}), METHOD_ORDER)
-    modes = _order(sorted({d for _, d in pairs}), MODE_ORDER)
+    methods = ordered(sorted({m for m, _ in pairs}), METHOD_ORDER)
+    modes = ordered(sorted({d for _, d in pairs}), MODE_ORDER)
     return sorted(pairs, key=lambda p: (methods.index(p[0]), modes.index(p[1])))
 
 
@@ -305,7 +295,7 @@ def _sweeps(con) -> list[dict[str, Any]]:
         rows = [{"mode": mode, "value": value if kind in ("integer", "real") else _json_text(value, kind),
                  "numeric": kind in ("integer", "real"), "runs": n, "ok": ok, "rate": ok / n, "mean": mean}
                 for mode, value, kind, n, ok, mean in con.execute(_SWEEP_SQL, (method, key))]
-        modes = _order(sorted({r["mode"] for r in rows}), MODE_ORDER)
+        modes = ordered(sorted({r["mode"] for r in rows}), MODE_ORDER)
         rows.sort(key=lambda r: (modes.index(r["mode"]), not r["numeric"],
                                  r["value"] if r["numeric"] else 0, str(r["value"])))
         out.append({"method": method, "key": key, "rows": rows})
@@ -313,7 +303,7 @@ def _sweeps(con) -> list[dict[str, Any]]:
 
 
 def _order_pairs(pairs):
-    methods = _order(sorted({m for m, _ in pairs}), METHOD_ORDER)
+    methods = ordered(sorted({m for m, _ in pairs}), METHOD_ORDER)
     return sorted(pairs, key=lambda p: (methods.index(p[0]), p[1]))
 
 
@@ -321,293 +311,6 @@ def _json_text(value: Any, kind: str) -> str:
     if kind in ("array", "object"):
         return str(value)  # json_each gives nested values as JSON text
     return json.dumps(value) if kind != "text" else str(value)
-
-
-# --------------------------------------------------------------------------------------------------
-# Figures (matplotlib's object API on the Agg canvas: no pyplot, no display)
-
-
-def method_colours(methods: Sequence[str]) -> dict[str, str]:
-    """The colour of each method: fixed for the known ones, the spare palette in order for the rest."""
-    spare = iter(_SPARE_COLOURS * (1 + len(methods) // len(_SPARE_COLOURS)))
-    return {m: _METHOD_COLOURS.get(m) or next(spare) for m in methods}
-
-
-def _figure(width: float, height: float):
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
-    return fig
-
-
-def _save(fig, path: Path) -> None:
-    from mjredund.render import write_atomically
-
-    write_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=DPI))
-
-
-def _panels(fig, modes: Sequence[str], **kw):
-    axes = fig.subplots(1, len(modes), squeeze=False, **kw)[0]
-    for ax, mode in zip(axes, modes, strict=True):
-        ax.set_title(_MODE_TITLES.get(mode, f"{mode} mode"), fontsize=11)
-    return axes
-
-
-def _outcome_figure(data: ReportData, colours, path: Path) -> None:
-    """Stacked bars per method and mode: the successful share and each failure cause, with the Wilson CI."""
-    fig = _figure(11, 1.2 + 0.45 * len(data.methods))
-    axes = _panels(fig, data.modes, sharey=True)
-    by = {(r["method"], r["mode"]): r for r in data.summary}
-    used = [c for c in CAUSES if any(r["causes"][c] for r in data.summary)]
-    y = np.arange(len(data.methods))
-    for ax, mode in zip(axes, data.modes, strict=True):
-        for i, m in enumerate(data.methods):
-            r = by.get((m, mode))
-            if r is None:
-                ax.text(1, i, "no runs ", va="center", ha="right", fontsize=9, color="0.4")
-                continue
-            left = r["rate"]
-            ax.barh(i, left, color=colours[m], height=0.7)
-            for c in used:
-                share = r["causes"][c] / r["runs"]
-                ax.barh(i, share, left=left, facecolor=_CAUSE_COLOURS[c], height=0.7, edgecolor="0.55", lw=0,
-                        hatch=_CAUSE_HATCH)
-                left += share
-            ax.errorbar(r["rate"], i, xerr=[[r["rate"] - r["lo"]], [r["hi"] - r["rate"]]], fmt="none",
-                        ecolor="black", capsize=3, lw=1)
-            ax.text(0.01, i, f"{100 * r['rate']:.0f} %", va="center", ha="left", fontsize=9, color="white",
-                    fontweight="bold")
-        ax.set_xlim(0, 1)
-        ax.xaxis.set_major_formatter(_percent_formatter())
-        ax.set_xlabel("share of runs")
-        ax.set_yticks(y, data.methods)
-        ax.set_ylim(len(y) - 0.5, -0.5)  # the first method on top (the axes are shared: no invert per panel)
-        ax.grid(axis="x", alpha=0.3)
-    from matplotlib.patches import Patch
-
-    handles = [Patch(color="0.55", label="succeeded (method colour), 95 % Wilson interval")] + [
-        Patch(facecolor=_CAUSE_COLOURS[c], edgecolor="0.55", hatch=_CAUSE_HATCH, lw=0, label=c) for c in used]
-    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 4), fontsize=9, frameon=False)
-    fig.suptitle("Outcome of every run: success rate and why the others failed", fontsize=13)
-    _save(fig, path)
-
-
-def _percent_formatter():
-    from matplotlib.ticker import PercentFormatter
-
-    return PercentFormatter(1.0)
-
-
-def _plain_formatter():
-    from matplotlib.ticker import FuncFormatter
-
-    return FuncFormatter(lambda v, _: f"{v:g}")
-
-
-def _boxes(ax, values: list[np.ndarray], colours: list[str], labels: list[str], *, vert: bool,
-           points: bool = True) -> None:
-    """Box plots (whiskers 5–95 %) with the runs as dots where there are few; empty entries are skipped."""
-    pos = [i for i, v in enumerate(values) if len(v)]
-    if pos:
-        bp = ax.boxplot([values[i] for i in pos], positions=pos, orientation="vertical" if vert else "horizontal",
-                        whis=(5, 95), showfliers=False, widths=0.6, patch_artist=True,
-                        medianprops={"color": "black", "lw": 1.5})
-        for patch, i in zip(bp["boxes"], pos, strict=True):
-            patch.set_facecolor(colours[i])
-            patch.set_alpha(0.55)
-        rng = np.random.default_rng(0)  # jitter only; the figure is the same on every run
-        for i in pos:
-            v = values[i]
-            if points and len(v) <= 400:
-                jit = i + rng.uniform(-0.18, 0.18, len(v))
-                xy = (jit, v) if vert else (v, jit)
-                ax.plot(*xy, "o", ms=3, color=colours[i], alpha=0.7, mec="none")
-    ticks = range(len(labels))
-    if vert:
-        ax.set_xticks(ticks, labels)
-        ax.set_xlim(-0.6, len(labels) - 0.4)
-    else:
-        ax.set_yticks(ticks, labels)
-        ax.set_ylim(len(labels) - 0.4, -0.6)
-    for i, v in enumerate(values):
-        if not len(v):
-            xy = (i, 0.5) if vert else (0.5, i)
-            ax.text(*xy, "no successful run", ha="center", va="center", fontsize=8, color="0.5",
-                    transform=ax.get_xaxis_transform() if vert else ax.get_yaxis_transform())
-
-
-def _gap_figure(data: ReportData, colours, path: Path) -> None:
-    kinds = [k for k in (True, False) if any(len(data.gap_values[(m, d, k)]) for m, d in data.groups)]
-    fig = _figure(11, 0.6 + len(kinds) * (0.9 + 0.4 * len(data.methods)))
-    axes = fig.subplots(len(kinds), len(data.modes), squeeze=False, sharex=True)
-    for row, known in zip(axes, kinds, strict=True):
-        for ax, mode in zip(row, data.modes, strict=True):
-            vals = [data.gap_values.get((m, mode, known), np.empty(0)) for m in data.methods]
-            _boxes(ax, vals, [colours[m] for m in data.methods], data.methods, vert=False)
-            ax.axvline(1.0, color="0.3", ls="--", lw=1)
-            ax.grid(axis="x", alpha=0.3)
-            what = "the task's optimum" if known else "the best total any method reached"
-            ax.set_title(f"{_MODE_TITLES.get(mode, mode)}\nΣ|Δθ| ÷ {what}", fontsize=10)
-    for ax in axes[-1]:
-        ax.set_xlabel("optimality gap (1 = optimal) [–]")
-    fig.suptitle("How far from the optimum: total joint displacement over the least possible (successful runs)",
-                 fontsize=13)
-    _save(fig, path)
-
-
-def _seeds_figure(data: ReportData, colours, path: Path) -> None:
-    groups = list(data.seed_totals)
-    stoch = _order(sorted({m for m, _ in groups}), METHOD_ORDER)
-    fig = _figure(11, 4.4)
-    axes = _panels(fig, data.modes, sharey=True)
-    for ax, mode in zip(axes, data.modes, strict=True):
-        per = {m: data.seed_totals.get((m, mode), {}) for m in stoch}
-        names = sorted({t for d in per.values() for t in d}, key=lambda t: (-max(len(d.get(t, ())) for d in
-                                                                                   per.values()), t))
-        names = sorted(names[:SEEDS_TASKS_SHOWN])
-        width = 0.8 / max(len(stoch), 1)
-        for j, m in enumerate(stoch):
-            vals = [per[m].get(t, np.empty(0)) for t in names]
-            pos = [i for i, v in enumerate(vals) if len(v)]
-            if not pos:
-                continue
-            off = -0.4 + width * (j + 0.5)
-            bp = ax.boxplot([vals[i] for i in pos], positions=[i + off for i in pos], widths=width * 0.8,
-                            whis=(0, 100), showfliers=False, patch_artist=True,
-                            medianprops={"color": "black", "lw": 1.5})
-            for patch in bp["boxes"]:
-                patch.set_facecolor(colours[m])
-                patch.set_alpha(0.55)
-            rng = np.random.default_rng(0)
-            for i in pos:
-                if len(vals[i]) <= 400:
-                    ax.plot(i + off + rng.uniform(-width * 0.3, width * 0.3, len(vals[i])), vals[i], "o", ms=2.5,
-                            color=colours[m], alpha=0.7, mec="none")
-            ax.plot([], [], "s", color=colours[m], alpha=0.55, label=m)
-        ax.set_xticks(range(len(names)), names, rotation=30 if len(names) > 4 else 0, ha="right"
-                      if len(names) > 4 else "center", fontsize=9)
-        ax.set_xlim(-0.6, max(len(names), 1) - 0.4)
-        ax.set_ylabel("total joint displacement Σ|Δθ| [rad]")
-        ax.grid(axis="y", alpha=0.3)
-        if stoch:
-            ax.legend(fontsize=8, loc="best")
-    fig.suptitle("Stochastic methods over seeds: total joint displacement per task (box: quartiles, "
-                 "whiskers: min–max)", fontsize=12)
-    _save(fig, path)
-
-
-def _step_figure(data: ReportData, colours, path: Path) -> None:
-    fig = _figure(11, 4.2)
-    axes = _panels(fig, data.modes, sharey=True)
-    for ax, mode in zip(axes, data.modes, strict=True):
-        vals = [data.step_values.get((m, mode), np.empty(0)) * 1e3 for m in data.methods]
-        vals = [v[v > 0] for v in vals]
-        _boxes(ax, vals, [colours[m] for m in data.methods], data.methods, vert=True)
-        ax.set_yscale("log")
-        ax.yaxis.set_major_formatter(_plain_formatter())
-        ax.set_ylabel("median step time of a run [ms] (log scale)")
-        ax.grid(axis="y", which="both", alpha=0.3)
-    fig.suptitle("Time per reference step (one dot per run; box: quartiles, whiskers: 5–95 %)", fontsize=13)
-    _save(fig, path)
-
-
-def _map_figure(data: ReportData, colours, path: Path) -> None:
-    from matplotlib import colormaps
-
-    cols = data.groups
-    n_tasks = len(data.tasks)
-    fig = _figure(min(3 + 1.0 * len(cols), 16), min(1.8 + 0.28 * n_tasks, 30))
-    ax = fig.subplots()
-    grid = np.full((n_tasks, len(cols)), np.nan)
-    for i, t in enumerate(data.tasks):
-        for j, g in enumerate(cols):
-            if g in t["cells"]:
-                ok, n = t["cells"][g]
-                grid[i, j] = ok / n
-    cmap = colormaps["RdYlGn"].with_extremes(bad="0.85")
-    im = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=1, aspect="auto", interpolation="nearest")
-    if n_tasks <= _MAP_ANNOTATE:
-        for i, t in enumerate(data.tasks):
-            for j, g in enumerate(cols):
-                if g in t["cells"]:
-                    ok, n = t["cells"][g]
-                    ax.text(j, i, f"{ok}/{n}", ha="center", va="center", fontsize=10 if n_tasks <= 12 else 8,
-                            color="white" if grid[i, j] < 0.2 or grid[i, j] > 0.85 else "black")
-    ax.set_xticks(range(len(cols)), [f"{m}\n{d}" for m, d in cols], fontsize=9)
-    for lab, (m, _) in zip(ax.get_xticklabels(), cols, strict=True):
-        lab.set_color(colours[m])
-        lab.set_fontweight("bold")
-    ax.xaxis.tick_top()
-    ax.set_yticks(range(n_tasks), [t["name"] for t in data.tasks], fontsize=8 if n_tasks <= 60 else 5)
-    ax.set_ylabel("task (hardest first)")
-    fig.colorbar(im, ax=ax, label="success rate", format=_percent_formatter(), shrink=0.8)
-    ax.set_title("Success per task and method (grey: not run)", fontsize=13)
-    _save(fig, path)
-
-
-def _h2h_figure(data: ReportData, path: Path) -> None:
-    from matplotlib import colormaps
-
-    fig = _figure(5.5 * len(data.modes), 1.6 + 0.75 * len(data.methods))
-    axes = _panels(fig, data.modes)
-    im = None
-    for ax, mode in zip(axes, data.modes, strict=True):
-        ms = data.methods
-        grid = np.full((len(ms), len(ms)), np.nan)
-        for i, a in enumerate(ms):
-            for j, b in enumerate(ms):
-                w, t, n = data.head_to_head[mode].get((a, b), (0, 0, 0))
-                if a == b:
-                    ax.text(j, i, "—", ha="center", va="center", fontsize=9, color="0.5")
-                elif n:
-                    grid[i, j] = w / n
-                    ax.text(j, i, f"{w}/{n}", ha="center", va="center", fontsize=9,
-                            color="white" if abs(grid[i, j] - 0.5) > 0.35 else "black")
-        cmap = colormaps["PuOr"].with_extremes(bad="0.92")
-        im = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=1)
-        ax.set_xticks(range(len(ms)), ms, rotation=30, ha="right", fontsize=9)
-        ax.set_yticks(range(len(ms)), ms, fontsize=9)
-        ax.set_xlabel("… than this method (column)")
-        ax.set_ylabel("this method (row) has the smaller total …")
-    fig.colorbar(im, ax=list(axes), label="share of the tasks both solved", format=_percent_formatter(),
-                 shrink=0.8)
-    fig.suptitle("Head to head: on the tasks both solved, how often the row beats the column", fontsize=12)
-    _save(fig, path)
-
-
-def _sweep_figure(sweep: dict[str, Any], colour: str, path: Path) -> None:
-    rows = sweep["rows"]
-    modes = _order(sorted({r["mode"] for r in rows}), MODE_ORDER)
-    numeric = all(r["numeric"] for r in rows)
-    cats = list(dict.fromkeys(str(r["value"]) for r in rows)) if not numeric else []
-    fig = _figure(11, 3.8)
-    axes = fig.subplots(1, 2)
-    styles = {"ccp": ("-", "o"), "links": ("--", "s")}
-    for mode in modes:
-        sel = [r for r in rows if r["mode"] == mode]
-        x = [r["value"] for r in sel] if numeric else [cats.index(str(r["value"])) for r in sel]
-        ls, mk = styles.get(mode, (":", "^"))
-        axes[0].plot(x, [r["rate"] for r in sel], ls=ls, marker=mk, color=colour, label=f"{mode} mode")
-        tot = [np.nan if r["mean"] is None else r["mean"] for r in sel]
-        axes[1].plot(x, tot, ls=ls, marker=mk, color=colour, label=f"{mode} mode")
-    for ax in axes:
-        ax.set_xlabel(f"{sweep['key']}")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        if not numeric:
-            ax.set_xticks(range(len(cats)), cats)
-        else:
-            xs = np.array([r["value"] for r in rows], dtype=float)
-            if xs.min() > 0 and xs.max() / xs.min() >= 50:
-                ax.set_xscale("log")
-    axes[0].set_ylim(-0.03, 1.03)
-    axes[0].yaxis.set_major_formatter(_percent_formatter())
-    axes[0].set_ylabel("success rate")
-    axes[0].set_title("share of runs that succeeded", fontsize=10)
-    axes[1].set_ylabel("mean Σ|Δθ| of successful runs [rad]")
-    axes[1].set_title("total joint displacement", fontsize=10)
-    fig.suptitle(f"{sweep['method']}: effect of {sweep['key']}", fontsize=13, color=colour)
-    _save(fig, path)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -754,38 +457,12 @@ def sections(data: ReportData) -> list[Section]:
                            "success rate and mean total of the successful runs against its value (over all "
                            "tasks of the database).",
                            [(f"{s['method']}: {s['key']}", sweep_table(s)) for s in data.sweeps],
-                           [(_sweep_png(s), f"{s['method']} against {s['key']}") for s in data.sweeps]))
+                           [(sweep_png(s), f"{s['method']} against {s['key']}") for s in data.sweeps]))
     else:
         out.append(Section("Swept parameters", "No parameter takes more than one value for any method.", [], []))
     out.append(Section("How failures are classified", "From the run's status and the message of the first "
                        "requirement it broke.", [("", causes_table())], []))
     return out
-
-
-def _sweep_png(sweep: dict[str, Any]) -> str:
-    return f"sweep-{_slug(sweep['method'])}-{_slug(sweep['key'])}.png"
-
-
-def write_figures(data: ReportData, out: Path, progress: Callable[[str], None] = lambda _: None) -> list[Path]:
-    """Every figure of the page as a PNG in ``out``; returns their paths."""
-    colours = method_colours(data.methods)
-    jobs: list[tuple[str, Callable[[Path], None]]] = [
-        ("outcome.png", lambda p: _outcome_figure(data, colours, p)),
-        ("gap.png", lambda p: _gap_figure(data, colours, p)),
-        ("steptime.png", lambda p: _step_figure(data, colours, p)),
-        ("successmap.png", lambda p: _map_figure(data, colours, p)),
-        ("h2h.png", lambda p: _h2h_figure(data, p)),
-    ]
-    if data.seeds:
-        jobs.append(("seeds.png", lambda p: _seeds_figure(data, colours, p)))
-    for s in data.sweeps:
-        jobs.append((_sweep_png(s), lambda p, s=s: _sweep_figure(s, colours[s["method"]], p)))
-    paths = []
-    for name, job in jobs:
-        progress(f"figure {name}")
-        job(out / name)
-        paths.append(out / name)
-    return paths
 
 
 _CSS = """
@@ -833,6 +510,8 @@ def _numberish(text: str) -> bool:
 
 
 def render_html(data: ReportData, secs: list[Section]) -> str:
+    from mjredund.report_figures import method_colours
+
     colours = method_colours(data.methods)
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              '<meta name="viewport" content="width=device-width, initial-scale=1">',
@@ -878,9 +557,16 @@ def write_report(data: ReportData, out: str | Path, progress: Callable[[str], No
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    from mjredund.report_figures import write_figures
+
     secs = sections(data)
     write_figures(data, out, progress)
     page = out / "index.html"
     write_atomically(out / "report.md", lambda tmp: tmp.write_text(render_markdown(data, secs), encoding="utf-8"))
     write_atomically(page, lambda tmp: tmp.write_text(render_html(data, secs), encoding="utf-8"))
     return page
+
+
+def sweep_png(sweep: dict[str, Any]) -> str:
+    """The file name of a sweep's figure."""
+    return f"sweep-{_slug(sweep['method'])}-{_slug(sweep['key'])}.png"
