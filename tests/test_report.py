@@ -339,3 +339,19 @@ def test_interval_covers_the_rate(built):
         rate = float(r[headers.index("success rate [%]")])
         lo, hi = (float(x) for x in r[headers.index("95 % Wilson interval [%]")].split("–"))
         assert lo <= rate <= hi and (lo > 0 or rate == 0) and (hi < 100 or rate == 100)
+
+
+def test_swept_values_read_as_json_and_single_values_are_not_swept(tmp_path):
+    make_db(tmp_path / "runs.db")
+    con = sqlite3.connect(tmp_path / "runs.db")
+    with con:  # ejm: refine true on half its runs, false on the others; ga keeps one population
+        con.execute("UPDATE runs SET params = CASE WHEN rowid % 2 THEN '{\"refine\": true}' "
+                    "ELSE '{\"refine\": false, \"box\": [1, 2]}' END WHERE method = 'ejm'")
+    con.close()
+    con = resultsdb.open_existing(tmp_path / "runs.db")
+    data = report.collect(con, "runs.db")
+    con.close()
+    swept = {(s["method"], s["key"]): s for s in data.sweeps}
+    assert set(swept) == {("gpm-rpf", "eta"), ("ejm", "refine")}
+    assert {r["value"] for r in swept[("ejm", "refine")]["rows"]} == {"true", "false"}
+    assert sum(r["runs"] for r in swept[("ejm", "refine")]["rows"]) == 8

@@ -8,7 +8,6 @@ aggregates. Definitions (what a success, a gap, a step time is) are in ``docs/re
 from __future__ import annotations
 
 import html
-import json
 import math
 import sqlite3
 from collections.abc import Callable, Sequence
@@ -138,9 +137,10 @@ def ordered(items: Sequence[str], preferred: Sequence[str]) -> list[str]:
 
 
 def _order_groups(pairs: Sequence[tuple[str, str]]) -> list[tuple[str, str]]:
+    """(method, mode) or (method, parameter) pairs, methods in METHOD_ORDER, then modes in MODE_ORDER."""
     methods = ordered(sorted({m for m, _ in pairs}), METHOD_ORDER)
-    modes = ordered(sorted({d for _, d in pairs}), MODE_ORDER)
-    return sorted(pairs, key=lambda p: (methods.index(p[0]), modes.index(p[1])))
+    seconds = ordered(sorted({d for _, d in pairs}), MODE_ORDER)
+    return sorted(pairs, key=lambda p: (methods.index(p[0]), seconds.index(p[1])))
 
 
 def _summary(con: sqlite3.Connection, groups) -> list[dict[str, Any]]:
@@ -159,20 +159,23 @@ def _summary(con: sqlite3.Connection, groups) -> list[dict[str, Any]]:
 
 # A run's gap: its total over the task's optimum in its mode where the tasks table knows it, else over
 # the least total that any successful run reached on that task in that mode.
+_BEST_SQL = """
+CREATE TEMP TABLE IF NOT EXISTS report_best AS
+SELECT task_id, mode, MIN(total_joint_displacement) AS best FROM runs WHERE status = 'ok' GROUP BY task_id, mode
+"""
 _GAP_SQL = """
-WITH best AS (SELECT task_id, mode, MIN(total_joint_displacement) AS best FROM runs
-              WHERE status = 'ok' GROUP BY task_id, mode),
-     scored AS (SELECT r.method, r.mode, r.total_joint_displacement AS total,
-                       CASE r.mode WHEN 'ccp' THEN t.optimum_ccp WHEN 'links' THEN t.optimum_links END AS optimum,
-                       b.best
-                FROM runs r JOIN tasks t ON t.task_id = r.task_id
-                JOIN best b ON b.task_id = r.task_id AND b.mode = r.mode
-                WHERE r.status = 'ok' AND r.method = ? AND r.mode = ?)
-SELECT optimum IS NOT NULL, total / NULLIF(coalesce(optimum, best), 0) FROM scored
+SELECT CASE r.mode WHEN 'ccp' THEN t.optimum_ccp WHEN 'links' THEN t.optimum_links END IS NOT NULL,
+       r.total_joint_displacement / NULLIF(CASE r.mode WHEN 'ccp' THEN coalesce(t.optimum_ccp, b.best)
+                                                       WHEN 'links' THEN coalesce(t.optimum_links, b.best)
+                                                       ELSE b.best END, 0)
+FROM runs r JOIN tasks t ON t.task_id = r.task_id JOIN temp.report_best b ON b.task_id = r.task_id AND b.mode = r.mode
+WHERE r.status = 'ok' AND r.method = ? AND r.mode = ?
 """
 
 
 def _gap(con, groups):
+    con.execute(_BEST_SQL)  # once, not once per method: a temporary table (the database stays read-only)
+    con.execute("CREATE UNIQUE INDEX IF NOT EXISTS temp.report_best_key ON report_best (task_id, mode)")
     values: dict[tuple[str, str, bool], np.ndarray] = {}
     rows = []
     for method, mode in groups:
@@ -185,6 +188,7 @@ def _gap(con, groups):
             row[tag] = {"n": len(v), "median": _quantile(v, 0.5), "p95": _quantile(v, 0.95),
                         "max": float(v[-1]) if len(v) else None}
         rows.append(row)
+    con.execute("DROP TABLE temp.report_best")
     return rows, values
 
 
@@ -284,14 +288,14 @@ _SWEEP_SQL = """
 SELECT r.mode, j.value, j.type, count(*), SUM(r.status = 'ok'),
        AVG(CASE WHEN r.status = 'ok' THEN r.total_joint_displacement END)
 FROM runs r, json_each(r.params) j WHERE r.method = ? AND j.key = ?
-GROUP BY r.mode, j.value ORDER BY r.mode, j.value
+GROUP BY r.mode, j.value, j.type ORDER BY r.mode, j.value
 """
 
 
 def _sweeps(con) -> list[dict[str, Any]]:
     """Each parameter that takes more than one value for a method: success and mean total per value."""
     out = []
-    for method, key in _order_pairs(con.execute(_SWEPT_SQL).fetchall()):
+    for method, key in _order_groups(con.execute(_SWEPT_SQL).fetchall()):
         rows = [{"mode": mode, "value": value if kind in ("integer", "real") else _json_text(value, kind),
                  "numeric": kind in ("integer", "real"), "runs": n, "ok": ok, "rate": ok / n, "mean": mean}
                 for mode, value, kind, n, ok, mean in con.execute(_SWEEP_SQL, (method, key))]
@@ -302,15 +306,9 @@ def _sweeps(con) -> list[dict[str, Any]]:
     return out
 
 
-def _order_pairs(pairs):
-    methods = ordered(sorted({m for m, _ in pairs}), METHOD_ORDER)
-    return sorted(pairs, key=lambda p: (methods.index(p[0]), p[1]))
-
-
 def _json_text(value: Any, kind: str) -> str:
-    if kind in ("array", "object"):
-        return str(value)  # json_each gives nested values as JSON text
-    return json.dumps(value) if kind != "text" else str(value)
+    """A non-numeric parameter value as its JSON reads (json_each gives true as 1, arrays as JSON text)."""
+    return {"true": "true", "false": "false", "null": "null"}.get(kind, str(value))
 
 
 # --------------------------------------------------------------------------------------------------

@@ -248,7 +248,8 @@ def _step_figure(data: ReportData, colours, path: Path) -> None:
 def _map_figure(data: ReportData, colours, path: Path) -> None:
     cols = data.groups
     n_tasks = len(data.tasks)
-    fig = _figure(min(3 + 1.0 * len(cols), 16), min(1.8 + 0.28 * n_tasks, 30))
+    per_task = 0.28 if n_tasks <= _MAP_ANNOTATE else 0.16  # [in] a row; many tasks: no labels in the cells
+    fig = _figure(min(3 + 1.0 * len(cols), 16), min(1.8 + per_task * n_tasks, 30))
     ax = fig.subplots()
     grid = np.full((n_tasks, len(cols)), np.nan)
     for i, t in enumerate(data.tasks):
@@ -270,7 +271,7 @@ def _map_figure(data: ReportData, colours, path: Path) -> None:
         lab.set_color(colours[m])
         lab.set_fontweight("bold")
     ax.xaxis.tick_top()
-    ax.set_yticks(range(n_tasks), [t["name"] for t in data.tasks], fontsize=8 if n_tasks <= 60 else 5)
+    ax.set_yticks(range(n_tasks), [t["name"] for t in data.tasks], fontsize=8 if n_tasks <= _MAP_ANNOTATE else 6)
     ax.set_ylabel("task (hardest first)")
     fig.colorbar(im, ax=ax, label="success rate", format=_percent_formatter(), shrink=0.8)
     ax.set_title("Success per task and method (grey: not run)", fontsize=13)
@@ -317,6 +318,7 @@ def _sweep_figure(sweep: dict[str, Any], colour: str, path: Path) -> None:
         sel = [r for r in rows if r["mode"] == mode]
         x = [r["value"] for r in sel] if numeric else [cats.index(str(r["value"])) for r in sel]
         ls, mk = styles.get(mode, (":", "^"))
+        mk = mk if len(sel) <= 25 else None  # a dense sweep reads better as a line
         axes[0].plot(x, [r["rate"] for r in sel], ls=ls, marker=mk, color=colour, label=f"{mode} mode")
         tot = [np.nan if r["mean"] is None else r["mean"] for r in sel]
         axes[1].plot(x, tot, ls=ls, marker=mk, color=colour, label=f"{mode} mode")
@@ -330,6 +332,7 @@ def _sweep_figure(sweep: dict[str, Any], colour: str, path: Path) -> None:
             xs = np.array([r["value"] for r in rows], dtype=float)
             if xs.min() > 0 and xs.max() / xs.min() >= 50:
                 ax.set_xscale("log")
+                ax.xaxis.set_major_formatter(_plain_formatter())
     axes[0].set_ylim(-0.03, 1.03)
     axes[0].yaxis.set_major_formatter(_percent_formatter())
     axes[0].set_ylabel("success rate")
