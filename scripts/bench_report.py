@@ -21,10 +21,11 @@ from mjredund import report, resultsdb
 
 TASKS = 100
 MESSAGES = (  # one failure sentence per cause, as the task contract words them
-    "step 17: link 2 is 3.10 mm from the obstacle (MuJoCo), needs ≥ 10 mm",
+    "step 17: link 2 is 3.10 mm from the obstacle, needs ≥ 10 mm",
     "step 33: no individual satisfies the constraints after 100 generations",
     "step 3: pose error (1.200 mm, 0.100 mm, 0.010°) exceeds ε_d",
-    "step 61: a joint would jump 14.2° (at most 10° between references)",
+    "step 61: a joint jumps 14.2° (at most 10° between references)",
+    "step 44: joint 2 leaves its range [-3.1, 3.1] rad (3.2 rad)",
     "simulation: link 2 clearance 8.10 mm at t = 1.200 s (step 12), needs ≥ 9.5 mm (links mode)",
 )
 

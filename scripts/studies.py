@@ -21,9 +21,9 @@ import numpy as np
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.report import wilson_interval
-from mjredund.results import reference_record
-from mjredund.solvers import CLEARANCE_MODES, Problem, get_solver
+from mjredund.results import run_method
 from mjredund.table import markdown_table, text_table, write_readme_block
+from mjredund.task import CLEARANCE_MODES, Problem
 
 PAPER_GA_TOTAL = 13.49  # [rad] the paper's GA (§5), CCP mode, one run
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -32,9 +32,7 @@ README = Path(__file__).resolve().parents[1] / "README.md"
 def _ga_run(job: tuple[str, str, int]) -> tuple[str, int, bool, float, str]:
     """One GA run (model, mode, seed) -> (mode, seed, success, total [rad], message)."""
     model, mode, seed = job
-    problem = Problem(load_arm(model), mode)
-    result = get_solver("ga")(problem, None, np.random.default_rng(seed))
-    rec = reference_record(problem, result, seed)
+    rec, _ = run_method(Problem(load_arm(model), mode), "ga", seed=seed)
     return mode, seed, bool(rec["success"]), float(rec["total_joint_displacement"]), rec["message"]
 
 
@@ -57,8 +55,7 @@ def ga_seeds(model: str, seeds: int, workers: int, progress) -> tuple[list[str],
         mine = [r for r in results if r[0] == mode]
         tot = np.array([r[3] for r in mine if r[2]])
         lo, hi = wilson_interval(len(tot), len(mine))
-        problem = Problem(arm, mode)
-        opt = reference_record(problem, get_solver("optimal")(problem), None)
+        opt, _ = run_method(Problem(arm, mode), "optimal")
         optimum = opt["total_joint_displacement"] if opt["success"] else None
         rows.append([mode, len(mine), len(tot),
                      f"{100 * len(tot) / len(mine):.0f} ({100 * lo:.0f}–{100 * hi:.0f})",
@@ -102,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     print(text_table(headers, rows))
     if not args.no_readme:
         cmd = "python scripts/studies.py ga-seeds" + (f" --seeds {args.seeds}" if args.seeds != 100 else "")
-        body = (f"The GA over {args.seeds} seeds (0 … {args.seeds - 1}) on the paper's task, written by `{cmd}`: "
+        body = ("## The GA over seeds\n\n"
+                f"The GA over {args.seeds} seeds (0 … {args.seeds - 1}) on the paper's task, written by `{cmd}`: "
                 "the total joint displacement Σ|Δθ| of the successful runs against the single run of "
                 f"{PAPER_GA_TOTAL} rad that the paper reports (CCP mode) and the global optimum "
                 "(`--method optimal`).\n\n" + markdown_table(headers, rows))

@@ -17,7 +17,11 @@ from mjredund import resultsdb
 
 # (cause the run was made for, status, message): the wordings of the solvers, the record and the CLI.
 FAILURES = (
-    ("entered the obstacle", "failed", "step 17: link 2 is 3.10 mm from the obstacle (MuJoCo), needs ≥ 10 mm"),
+    ("entered the obstacle", "failed", "step 17: link 2 is 3.10 mm from the obstacle, needs ≥ 10 mm"),
+    ("entered the obstacle", "failed", "step 8: CCP 1 is 12.40 mm from the obstacle, needs ≥ 15 mm"),
+    ("entered the obstacle", "failed", "step 21: link 3 touches the obstacle (-0.10 mm)"),
+    ("entered the obstacle", "failed", "step 30: a guarded distance is ≤ 0: g = Σ 1/d is undefined"),
+    ("entered the obstacle", "failed", "step 50: the pose puts the tool 0.70 mm into the obstacle (at most 0.5 mm)"),
     ("entered the obstacle", "failed", "step 40: the tool is 0.80 mm inside the obstacle (at most 0.5 mm)"),
     ("entered the obstacle", "failed", "step 5: guarded distance -0.20 mm ≤ 0 at the start of the step: the "
                                       "criterion is undefined inside the obstacle"),
@@ -28,7 +32,9 @@ FAILURES = (
     ("ε_d missed", "failed", "step 3: pose error (1.200 mm, 0.100 mm, 0.010°) exceeds ε_d"),
     ("ε_d missed", "failed", "step 9: the transpose iteration missed ε_d after 50 iterations with f_c and 20 "
                             "without"),
-    ("the 10° rule", "failed", "step 61: a joint would jump 14.2° (at most 10° between references)"),
+    ("the 10° rule", "failed", "step 61: a joint jumps 14.2° (at most 10° between references)"),
+    ("joint range", "failed", "step 44: joint 2 leaves its range [-3.1, 3.1] rad (3.2 rad)"),
+    ("no feasible step / dead end", "failed", "only 80 of 120 steps were solved"),
     ("tracking in simulation", "failed", "simulation: link 2 clearance 8.10 mm at t = 1.200 s (step 12), "
                                         "needs ≥ 9.5 mm (links mode)"),
     ("error", "error", None),

@@ -23,26 +23,27 @@ from mjredund.table import markdown_table
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile: two-sided 95 %
 
 # Why a run failed, decided on its status and the message of the requirement it broke (the task
-# contract's wording, e.g. "step 17: link 2 is 3.10 mm from the obstacle"). The rules are tried in
-# this order and the first match wins, so a message naming two things gets the more specific cause:
-# "simulation: …" (the references passed, the executed motion did not) before the reference-level
-# keywords, "no configuration meets … within 10° per joint" (the optimum found no step) before the
-# 10° rule, and the GPM's "criterion is undefined inside the obstacle" (a link already in the
-# obstacle) as entered the obstacle. Keywords match the lower-cased message anywhere.
-ENTERED, NO_STEP, EPS_D, JUMP, SIMULATION, ERROR, TIMEOUT, OTHER = (
-    "entered the obstacle", "no feasible step / dead end", "ε_d missed", "the 10° rule",
+# contract's wording, e.g. "step 17: link 2 is 3.10 mm from the obstacle, needs ≥ 10 mm"). The rules are
+# tried in this order and the first match wins, so a message naming two things gets the more specific
+# cause: "simulation: …" (the references passed, the executed motion did not) before the reference-level
+# keywords; a guarded distance ≤ 0 (GPM's and EJM's criteria are undefined there: a CCP or link already
+# in the obstacle) as entered the obstacle, before "undefined"; and "no configuration meets … within 10°
+# per joint" (the optimum found no step) before the 10° rule. Keywords match the lower-cased message.
+ENTERED, NO_STEP, EPS_D, JUMP, RANGE, SIMULATION, ERROR, TIMEOUT, OTHER = (
+    "entered the obstacle", "no feasible step / dead end", "ε_d missed", "the 10° rule", "joint range",
     "tracking in simulation", "error", "timeout", "other")
 CAUSE_KEYWORDS: tuple[tuple[str, tuple[str, ...]], ...] = (
     (SIMULATION, ("simulation:",)),
-    (ENTERED, ("from the obstacle", "touches", "inside the obstacle", "into the obstacle")),
+    (ENTERED, ("from the obstacle", "touches", "inside the obstacle", "into the obstacle", "guarded distance")),
     (NO_STEP, ("no individual satisfies", "no configuration meets", "dead end", "undefined",
                "steps were solved")),
     (EPS_D, ("exceeds ε_d", "ε_d")),
     (JUMP, ("jump", "10°")),
+    (RANGE, ("leaves its range",)),
 )
 # Display order; status error / timeout are causes by status, whatever the message; a failed run that
 # matches no keyword but whose simulation failed (sim_ok = 0) is a tracking failure, else "other".
-CAUSES = (ENTERED, NO_STEP, EPS_D, JUMP, SIMULATION, ERROR, TIMEOUT, OTHER)
+CAUSES = (ENTERED, NO_STEP, EPS_D, JUMP, RANGE, SIMULATION, ERROR, TIMEOUT, OTHER)
 
 METHOD_ORDER = ("gpm-mxdc", "gpm-rpf", "ejm", "ga", "optimal")  # the paper's order, then the optimum
 MODE_ORDER = ("ccp", "links")

@@ -27,6 +27,7 @@ from mjredund.report import (
     MODE_ORDER,
     NO_STEP,
     OTHER,
+    RANGE,
     SEEDS_TASKS_SHOWN,
     SIMULATION,
     TIMEOUT,
@@ -40,7 +41,7 @@ _METHOD_COLOURS = {"gpm-mxdc": "#1f77b4", "gpm-rpf": "#ff7f0e", "ejm": "#2ca02c"
                    "optimal": "#404040"}
 _SPARE_COLOURS = ("#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#7f7f7f")
 # Failures in pale, hatched colours so that the saturated method colour always means "succeeded".
-_CAUSE_COLOURS = {ENTERED: "#fbb4ae", NO_STEP: "#decbe4", EPS_D: "#fed9a6", JUMP: "#ffffcc",
+_CAUSE_COLOURS = {ENTERED: "#fbb4ae", NO_STEP: "#decbe4", EPS_D: "#fed9a6", JUMP: "#ffffcc", RANGE: "#ccebc5",
                   SIMULATION: "#b3cde3", ERROR: "#bdbdbd", TIMEOUT: "#e5e5e5", OTHER: "#e5d8bd"}
 _CAUSE_HATCH = "///"
 _MODE_TITLES = {"ccp": "ccp mode (control points, the paper's)", "links": "links mode (whole link geometry)"}
