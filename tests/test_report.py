@@ -355,3 +355,17 @@ def test_swept_values_read_as_json_and_single_values_are_not_swept(tmp_path):
     assert set(swept) == {("gpm-rpf", "eta"), ("ejm", "refine")}
     assert {r["value"] for r in swept[("ejm", "refine")]["rows"]} == {"true", "false"}
     assert sum(r["runs"] for r in swept[("ejm", "refine")]["rows"]) == 8
+
+
+def test_a_database_of_one_errored_run_still_reports(tmp_path):
+    """No success anywhere, one method, one mode: every section says so instead of failing."""
+    make_db(tmp_path / "runs.db")
+    con = sqlite3.connect(tmp_path / "runs.db")
+    with con:
+        con.execute("DELETE FROM runs WHERE rowid != (SELECT min(rowid) FROM runs WHERE status = 'error')")
+    con.close()
+    assert main([str(tmp_path / "runs.db"), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    shown = markdown_tables((tmp_path / "out" / "report.md").read_text())
+    headers, rows = shown["summary"]
+    assert len(rows) == 1 and rows[0][headers.index("succeeded")] == "0" and rows[0][headers.index("error")] == "1"
+    assert "No stochastic method" in (tmp_path / "out" / "report.md").read_text()

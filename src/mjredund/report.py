@@ -426,10 +426,11 @@ def sections(data: ReportData) -> list[Section]:
                    "with its 95 % Wilson interval, and the failures grouped by cause (the table at the end "
                    "says how a message is classified).",
                    [("", summary_table(data))], [("outcome.png", "stacked bars of outcomes per method")])]
-    out.append(Section("Optimality gap", "A successful run's total joint displacement Σ|Δθ| divided by the "
-                       "task's optimum in that mode where it is known, otherwise by the least total any method "
-                       "reached on that task.", [("", gap_table(data))],
-                       [("gap.png", "box plots of the optimality gap per method")]))
+    gap_text = ("A successful run's total joint displacement Σ|Δθ| divided by the task's optimum in that mode "
+                "where it is known, otherwise by the least total any method reached on that task.")
+    out.append(Section("Optimality gap", gap_text if has_gaps(data) else "No successful run in this database.",
+                       [("", gap_table(data))],
+                       [("gap.png", "box plots of the optimality gap per method")] if has_gaps(data) else []))
     if data.seeds:
         out.append(Section("Over seeds", "For the stochastic methods (their runs carry seeds): the total joint "
                            "displacement of the successful runs per task, across seeds. The figure shows the "
@@ -564,6 +565,11 @@ def write_report(data: ReportData, out: str | Path, progress: Callable[[str], No
     write_atomically(out / "report.md", lambda tmp: tmp.write_text(render_markdown(data, secs), encoding="utf-8"))
     write_atomically(page, lambda tmp: tmp.write_text(render_html(data, secs), encoding="utf-8"))
     return page
+
+
+def has_gaps(data: ReportData) -> bool:
+    """Whether any run succeeded, so that there is a gap to draw."""
+    return any(len(v) for v in data.gap_values.values())
 
 
 def sweep_png(sweep: dict[str, Any]) -> str:

@@ -32,6 +32,7 @@ from mjredund.report import (
     SIMULATION,
     TIMEOUT,
     ReportData,
+    has_gaps,
     ordered,
     sweep_png,
 )
@@ -54,7 +55,7 @@ def write_figures(data: ReportData, out: Path, progress: Callable[[str], None] =
     colours = method_colours(data.methods)
     jobs: list[tuple[str, Callable[[Path], None]]] = [
         ("outcome.png", lambda p: _outcome_figure(data, colours, p)),
-        ("gap.png", lambda p: _gap_figure(data, colours, p)),
+        *([("gap.png", lambda p: _gap_figure(data, colours, p))] if has_gaps(data) else []),
         ("steptime.png", lambda p: _step_figure(data, colours, p)),
         ("successmap.png", lambda p: _map_figure(data, colours, p)),
         ("h2h.png", lambda p: _h2h_figure(data, p)),
