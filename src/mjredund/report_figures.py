@@ -168,7 +168,7 @@ def _boxes(ax, values: list[np.ndarray], colours: list[str], labels: list[str], 
     for i, v in enumerate(values):
         if not len(v):
             xy = (i, 0.5) if vert else (0.5, i)
-            ax.text(*xy, "no successful run", ha="center", va="center", fontsize=8, color="0.5",
+            ax.text(*xy, "no successful run on these tasks", ha="center", va="center", fontsize=8, color="0.5",
                     transform=ax.get_xaxis_transform() if vert else ax.get_yaxis_transform())
 
 
