@@ -42,7 +42,8 @@ from mjredund.task import MAX_JOINT_STEP, TOOL_CLEARANCE, Problem
 # executed motion runs between the references: the interpolated joint path sags towards the obstacle
 # by ~10 µm over a 3° contour step where a link rides on it, and the servos track to ~2 µm.
 LINK_TOUCH_MARGIN = 5e-5
-_TUBE_SHRINK = 8.0  # each refinement level divides the θ1 spacing by this
+_TUBE_SHRINK = 4.0  # each refinement level divides the θ1 spacing by this (8: 15 % faster, but on rough
+# landscapes it settles in worse local optima, e.g. 0.04 rad above 4 on a generated task)
 _MIN_GAIN = 1e-9  # [rad] a pass that gains less ends its level
 _MAX_PASSES = 30  # re-centred tube programmes per refinement level, at most
 _TUBE_SUBSLOTS = 4  # off-grid slots per tube cell
@@ -51,7 +52,7 @@ _LIMIT_SLACK = 1e-12  # [rad] so that a grid move of exactly MAX_JOINT_STEP coun
 # Every state of the programme (node, hold or boundary point) keeps at least this margin [m], so that
 # rounding in numpy's recomputation of the path cannot push it out.
 _INSIDE = 1e-12
-_BISECTIONS = 40  # a 10° cell halved 40 times: 2e-13 rad from the clearance boundary
+_BOUNDARY_TOL = 2e-13  # [rad] boundary points are bisected to this far from the clearance boundary
 
 
 @dataclass(frozen=True)
@@ -66,7 +67,7 @@ class OptimalParams(Params):
         the refined cost is the same from grids of 45, 90 and 180 nodes to ~1e-8 rad; at 1e-6 it still
         differs by ~5e-6 rad.
     tube: tube half-width in nodes; a level of spacing s spans ±tube · s around the path, and the
-        next level's spacing is s / 8.
+        next level's spacing is s / 4.
     """
 
     grid: int = integer(90, 36, 720)
@@ -163,7 +164,7 @@ def _programme(task: _Task, origin: np.ndarray, spacing: float, nodes: int, subs
         task.home, task.ranges if np.isfinite(task.ranges[0]).any() else np.zeros((2, 0)),
         np.ascontiguousarray(origin, dtype=float), float(spacing), int(nodes), int(subslots),
         bool(cyclic), int(band), np.ascontiguousarray(allow), np.ascontiguousarray(keep),
-        MAX_JOINT_STEP + _LIMIT_SLACK, _INSIDE, _BISECTIONS)
+        MAX_JOINT_STEP + _LIMIT_SLACK, _INSIDE, max(1, math.ceil(math.log2(spacing / _BOUNDARY_TOL))))
     failed = None if reached == steps else reached + 1
     return theta1, elbow, float(cost), failed
 
