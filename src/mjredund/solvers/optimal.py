@@ -108,7 +108,7 @@ class _Task:
     each must keep; wrists ``(K, 3)``: for steps 1 … K the wrist point (the last joint) relative to the
     base [m] and the tool angle φ [rad], which fix the step's self-motion curve; ranges ``(2, 4)``: low
     and high end of each joint range the programme models [rad] (those narrower than a full turn, where
-    a wrapped angle has one representative inside; −inf, inf for the others).
+    a wrapped angle has one representative inside; −inf, inf for the others), ``(2, 0)`` if none.
     """
 
     geometry: np.ndarray
@@ -133,10 +133,12 @@ class _Task:
         else:
             ccp_links, ccp_offsets = np.zeros(0, np.int64), np.zeros(0)
             ccp_need, link_need = 0.0, problem.d0
+        ranges = _modelled_ranges(arm)
         refs = problem.references[1:]
         wrists = np.column_stack([selfmotion.wrist_points(arm, refs) - arm.base, refs[:, 2]])
         return cls(geometry, ccp_links, ccp_offsets, float(ccp_need), np.ascontiguousarray(caps),
-                   float(link_need), np.ascontiguousarray(wrists), arm.home.astype(float), _modelled_ranges(arm))
+                   float(link_need), np.ascontiguousarray(wrists), arm.home.astype(float),
+                   ranges if np.isfinite(ranges[0]).any() else np.zeros((2, 0)))
 
     def margin(self, q: np.ndarray) -> np.ndarray:
         """The requirement's margin [m] at configurations ``(P, 4)``, ``(P,)``: ≥ 0 where it holds."""
@@ -161,8 +163,7 @@ def _programme(task: _Task, origin: np.ndarray, spacing: float, nodes: int, subs
     keep = np.zeros((steps, 2 * nodes), bool) if keep is None else keep
     theta1, elbow, cost, reached = _dp(
         task.geometry, task.ccp_links, task.ccp_offsets, task.ccp_need, task.caps, task.link_need, task.wrists,
-        task.home, task.ranges if np.isfinite(task.ranges[0]).any() else np.zeros((2, 0)),
-        np.ascontiguousarray(origin, dtype=float), float(spacing), int(nodes), int(subslots),
+        task.home, task.ranges, np.ascontiguousarray(origin, dtype=float), float(spacing), int(nodes), int(subslots),
         bool(cyclic), int(band), np.ascontiguousarray(allow), np.ascontiguousarray(keep),
         MAX_JOINT_STEP + _LIMIT_SLACK, _INSIDE, max(1, math.ceil(math.log2(spacing / _BOUNDARY_TOL))))
     failed = None if reached == steps else reached + 1
@@ -170,7 +171,7 @@ def _programme(task: _Task, origin: np.ndarray, spacing: float, nodes: int, subs
 
 
 def _modelled_ranges(arm) -> np.ndarray:
-    """_Task.ranges: the joint ranges narrower than a full turn, ``(2, n)`` [rad]."""
+    """The joint ranges narrower than a full turn, low and high ``(2, n)`` [rad]; −inf, inf for the others."""
     low, high = arm.joint_ranges[:, 0], arm.joint_ranges[:, 1]
     narrow = np.isfinite(low) & np.isfinite(high) & (high - low < 2 * np.pi)
     return np.ascontiguousarray(np.where(narrow, arm.joint_ranges.T, [[-np.inf], [np.inf]]))
@@ -178,7 +179,7 @@ def _modelled_ranges(arm) -> np.ndarray:
 
 def _unwrap_path(home: np.ndarray, q: np.ndarray, ranges: np.ndarray) -> np.ndarray:
     """The joint path from θ0 through configurations ``q (K, n)``: each angle's representative inside
-    its modelled range (``ranges`` as _Task.ranges), or else the one nearest the previous step's (the
+    its modelled range (``ranges`` of :func:`_modelled_ranges`), or else the one nearest the previous step's (the
     displacement is the wrapped one), ``(K + 1, n)``."""
     path = np.empty((len(q) + 1, len(home)))
     path[0] = home
