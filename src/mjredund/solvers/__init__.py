@@ -15,7 +15,7 @@ import numpy as np
 
 from mjredund.errors import MjRedundError
 from mjredund.params import parse_text, specs
-from mjredund.solvers import ejm, ga, gpm, optimal
+from mjredund.solvers import ejm, ga, gpm, mink_ik, optimal
 from mjredund.solvers.base import Result
 from mjredund.task import Problem
 
@@ -55,6 +55,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("ejm", ejm.solve, ejm.EjmParams),
     Method("ga", ga.solve, ga.GAParams, stochastic=True),
     Method("optimal", optimal.solve, optimal.OptimalParams, paper=False),
+    Method("mink", mink_ik.solve, mink_ik.MinkParams, paper=False),
 )}
 
 

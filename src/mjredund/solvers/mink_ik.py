@@ -1,0 +1,158 @@
+"""mink's differential inverse kinematics (not one of the paper's strategies), walked like every other method.
+
+At step k the configuration starts at θ_{k−1} and mink's quadratic programme is solved and integrated
+(``mink.solve_ik``, then ``Configuration.integrate_inplace``) until the tool pose is within ε_d of x_d(k)
+or ``max_iterations`` programmes have been solved. The programme holds
+
+- a ``FrameTask`` on site ``ee`` with the target (x_d, y_d, φ_d) (the site's height is kept);
+- a ``PostureTask`` whose target is θ_{k−1}: among the poses that meet the frame task, the least motion;
+- a ``ConfigurationLimit`` (mink's default limit: the model's joint ranges) and a ``CollisionAvoidanceLimit``
+  between the mode's guarded geometry and the obstacle, with minimum distance d0: links mode, the link
+  capsules 1 … n−1; ccp mode, a sphere of radius ``CCP_RADIUS`` at each CCP with minimum distance
+  d0 − ``CCP_RADIUS``, which is exactly "the CCP keeps d0 from the obstacle surface".
+
+mink drops a geom pair whose bodies are welded together or parent and child, so link 1 (whose parent is
+the world, which holds the obstacle) would go unguarded, and it ignores geoms without contacts (the CCPs
+are sites). mink therefore plans on a copy of the model file (``planning_model``) in which the obstacle
+sits in a mocap body of its own and each CCP carries its sphere; the simulated and verified model is
+the user's, unchanged.
+
+Parameters (``MinkParams``), with mink 1.3's own defaults where it has one: ``damping`` 1e-12 (``solve_ik``),
+``detection_distance`` 0.01 m and ``collision_gain`` 0.85 (``CollisionAvoidanceLimit``). mink has no default
+for the task costs; ``position_cost`` = ``orientation_cost`` = 1 and ``posture_cost`` = 1e-3 are the values in
+its task docstrings. It has none for ``dt``, the iterations or the solver either: 0.01 s, 20, and ``daqp``.
+
+What the defaults do (measured, seed task): the constraint enters only once a pair is nearer than the
+detection distance, which in links mode is d0 itself, and it then bounds the approach per programme by
+``collision_gain · (d − d0) / dt`` in Δq (mink divides by ``dt`` a bound on a displacement); a link that
+starts a step above d0 can end it below, and the walk stops there. That is mink's behaviour with its own
+defaults and is reported as measured, not tuned away.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mink
+import mujoco
+import numpy as np
+import qpsolvers
+
+from mjredund.errors import ModelError, ParameterError
+from mjredund.model import Arm
+from mjredund.params import Params, choice, integer, number
+from mjredund.solvers.base import Result, StepOutcome, walk
+from mjredund.task import Problem
+
+# The CCP spheres of the planning copy [m]: small, so that the detection distance (measured from the sphere's
+# surface) means nearly what it means for a link; their minimum distance is d0 less this radius.
+CCP_RADIUS = 1e-4
+OBSTACLE_BODY = "mink_obstacle"  # names of what the planning copy adds
+CCP_GEOM = "mink_ccp{}"
+# QP back ends that qpsolvers can drive; a choice is accepted only if it is installed here.
+SOLVERS = ("daqp", "quadprog", "osqp", "proxqp", "clarabel", "piqp", "highs", "cvxopt")
+
+
+@dataclass(frozen=True)
+class MinkParams(Params):
+    """mink's differential IK; defaults are mink 1.3's where it has one (module docstring).
+
+    position_cost [1/m], orientation_cost [1/rad]: FrameTask costs on the ee site's error.
+    posture_cost [1/rad]: PostureTask cost toward θ_{k−1}.
+    damping: Levenberg–Marquardt damping of ``solve_ik`` (mink: 1e-12).
+    dt: integration step of ``solve_ik`` [s]; it scales the collision bound only.
+    max_iterations: programmes solved per reference, at most.
+    detection_distance: pairs nearer than this enter the collision constraint [m] (mink: 0.01).
+    collision_gain: ``gain`` of CollisionAvoidanceLimit (mink: 0.85).
+    solver: the QP back end (qpsolvers name; must be installed).
+    """
+
+    position_cost: float = number(1.0, 0.0, 1e6, low_open=True, unit="1/m")
+    orientation_cost: float = number(1.0, 0.0, 1e6, low_open=True, unit="1/rad")
+    posture_cost: float = number(1e-3, 0.0, 1e6, unit="1/rad")
+    damping: float = number(1e-12, 0.0, 1e3)
+    dt: float = number(0.01, 0.0, 10.0, low_open=True, unit="s")
+    max_iterations: int = integer(20, 1, 10_000)
+    detection_distance: float = number(0.01, 0.0, 1.0, low_open=True, unit="m")
+    collision_gain: float = number(0.85, 0.0, 1.0, low_open=True)
+    solver: str = choice("daqp", SOLVERS)
+
+    def check(self) -> None:
+        if self.solver not in qpsolvers.available_solvers:
+            raise ParameterError(f"`solver` '{self.solver}' is not installed; installed: "
+                                 f"{', '.join(sorted(qpsolvers.available_solvers))}")
+
+
+def planning_model(arm: Arm) -> mujoco.MjModel:
+    """The arm's model file compiled with what mink needs (module docstring): the obstacle moved into a
+    mocap body, a sphere of radius CCP_RADIUS at each CCP. Joints, bodies and sites are unchanged."""
+    if not Path(arm.path).is_file():
+        raise ModelError(f"mink plans on a copy of the model file, and model '{arm.path}' has none")
+    spec = mujoco.MjSpec.from_file(str(arm.path))
+    obstacle = spec.geom("obstacle")
+    body = spec.worldbody.add_body(name=OBSTACLE_BODY, mocap=True, pos=obstacle.pos, quat=obstacle.quat)
+    body.add_geom(name="obstacle_copy", type=obstacle.type, size=obstacle.size, contype=obstacle.contype,
+                  conaffinity=obstacle.conaffinity)
+    spec.delete(obstacle)
+    for i in range(len(arm.ccp_site_ids)):
+        site = spec.site(f"ccp{i + 1}")
+        # Contact bits that meet the obstacle's (mink's filter); the copy is never simulated.
+        site.parent.add_geom(name=CCP_GEOM.format(i + 1), type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                             size=[CCP_RADIUS, 0, 0], pos=site.pos, contype=int(obstacle.conaffinity),
+                             conaffinity=0, density=0.0)
+    return spec.compile()
+
+
+def solve(problem: Problem, params: MinkParams | None = None, rng=None) -> Result:
+    """Walk the references with mink's IK (module docstring). ``rng`` is unused: it is deterministic."""
+    params = MinkParams() if params is None else params
+    arm = problem.arm
+    model = planning_model(arm)
+    qadr = np.array([model.joint(f"joint{i + 1}").qposadr[0] for i in range(arm.n)])
+    config = mink.Configuration(model)
+    frame = mink.FrameTask("ee", "site", position_cost=params.position_cost,
+                           orientation_cost=params.orientation_cost)
+    posture = mink.PostureTask(model, cost=params.posture_cost)
+    if problem.clearance == "links":
+        guarded, minimum = [f"link{i + 1}" for i in range(arm.n - 1)], problem.d0
+    else:
+        guarded = [CCP_GEOM.format(i + 1) for i in range(len(arm.ccp_site_ids))]
+        minimum = problem.d0 - CCP_RADIUS
+    limits = [
+        mink.ConfigurationLimit(model),
+        mink.CollisionAvoidanceLimit(model, [(guarded, ["obstacle_copy"])], gain=params.collision_gain,
+                                     minimum_distance_from_collisions=minimum,
+                                     collision_detection_distance=params.detection_distance),
+    ]
+    q_full = config.q.copy()
+    q_full[qadr] = arm.home
+    config.update(q_full)
+    height = float(config.data.site("ee").xpos[2])
+    targets = [mink.SE3.from_rotation_and_translation(mink.SO3.from_z_radians(phi), np.array([x, y, height]))
+               for x, y, phi in problem.references]
+
+    def step(k: int, q_prev: np.ndarray) -> StepOutcome:
+        q_full[qadr] = q_prev
+        config.update(q_full)
+        frame.set_target(targets[k])
+        posture.set_target(config.q)
+        for it in range(params.max_iterations + 1):
+            q = config.q[qadr]
+            if np.all(np.abs(problem.pose_error(q, k)) <= problem.tolerance):
+                return StepOutcome(q.copy(), it)
+            if it == params.max_iterations:
+                break
+            try:
+                v = mink.solve_ik(config, [frame, posture], params.dt, params.solver, damping=params.damping,
+                                  limits=limits)
+            except mink.NoSolutionFound:
+                return StepOutcome(q.copy(), it + 1, f"the QP solver {params.solver} found no solution")
+            config.integrate_inplace(v, params.dt)
+        return StepOutcome(config.q[qadr].copy(), params.max_iterations,
+                           f"the pose is not within ε_d after {params.max_iterations} iterations")
+
+    return walk(problem, "mink", params.record(), step)
+
+
+__all__ = ["CCP_RADIUS", "MinkParams", "planning_model", "solve"]
