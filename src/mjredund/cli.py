@@ -18,7 +18,7 @@ import numpy as np
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.solvers import METHODS, get_method
-from mjredund.table import text_table
+from mjredund.table import optimum_total, summary_table
 from mjredund.task import CLEARANCE_MODES, Problem
 
 DEFAULT_OUT = Path("videos")
@@ -45,6 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render", action="store_true", help="write videos and figures of the executed motion")
     p.add_argument("--out", default=str(DEFAULT_OUT), help="folder for videos and figures (default: videos/)")
     p.add_argument("--json", metavar="PATH", help="write the result record(s) as JSON")
+    p.add_argument("--trajectory", metavar="PATH.npz",
+                   help="write the executed motion at every physics step as .npz (one method; verify.py --executed "
+                        "re-verifies it)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="override a parameter of the method (repeatable), e.g. psi_max=0.2 or iteration=newton; "
                         "the names are the fields of the method's params dataclass")
@@ -53,15 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return _run(args)
-    except MjRedundError as exc:
-        print(f"run.py: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("run.py: interrupted", file=sys.stderr)
-        return 130
+    from mjredund.commands import guarded
+
+    return guarded("run.py", _run, build_parser().parse_args(argv))
 
 
 def _progress(args: argparse.Namespace, text: str) -> None:
@@ -81,6 +78,9 @@ def _run(args: argparse.Namespace) -> int:
     params = get_method(methods[0]).parse_params(overrides) if overrides else None
     if args.render and args.no_sim:
         raise ParameterError("--render shows the simulated motion; drop --no-sim")
+    if args.trajectory and (args.no_sim or len(methods) > 1):
+        raise ParameterError("--trajectory records the simulated motion of one method; name it with --method "
+                             "and drop --no-sim")
     if args.seed < 0:
         raise ParameterError(f"--seed must be a whole number ≥ 0, it is {args.seed}")
     if args.render:
@@ -109,12 +109,16 @@ def _run(args: argparse.Namespace) -> int:
         records.append(rec)
         if ro is not None:
             rollouts[m] = ro
-    _print_summary(records)
+    print(summary_table(records))
     if args.json:
         from mjredund.files import write_json
 
         path = write_json(args.json, records if args.method == "all" else records[0])
         print(f"wrote {path}")
+    if args.trajectory:
+        from mjredund.trajectory import write_executed
+
+        print(f"wrote {write_executed(args.trajectory, arm, rollouts[methods[0]], problem.clearance)}")
     if args.render:
         _render(args, arm, problem, records, rollouts)
     failed = [r for r in records if not r["success"]]
@@ -125,11 +129,12 @@ def _run(args: argparse.Namespace) -> int:
 
 def _check_outputs(args: argparse.Namespace) -> None:
     """Refuse, before any work, output places that cannot be written."""
-    if args.json:
-        target = Path(args.json)
-        if target.is_dir():
-            raise ParameterError(f"--json must name a file, '{args.json}' is a folder")
-        _check_folder(target.parent, "--json")
+    for option, value in (("--json", args.json), ("--trajectory", args.trajectory)):
+        if value:
+            target = Path(value)
+            if target.is_dir():
+                raise ParameterError(f"{option} must name a file, '{value}' is a folder")
+            _check_folder(target.parent, option)
     if args.render:
         _check_folder(Path(args.out), "--out")
 
@@ -166,47 +171,12 @@ def _solve_one(args: argparse.Namespace, problem: Problem, method: str, params=N
     return record, rollout
 
 
-def _optimum(records: list[dict[str, Any]]) -> float | None:
-    """The optimal method's total joint displacement, when it ran and succeeded."""
-    return next((r["total_joint_displacement"] for r in records if r["method"] == "optimal" and r["success"]),
-                None)
-
-
-def _print_summary(records: list[dict[str, Any]]) -> None:
-    optimum = _optimum(records)
-    headers = ["method", "Σ|Δθ| rad", "pos err mm", "ori err °", "min CCP mm", "min link mm",
-               "ms/step"]
-    if optimum:
-        headers.insert(2, "gap")
-    sim = any("sim" in r for r in records)
-    if sim:
-        headers += ["sim pos mm", "sim ori °", "sim link mm", "contacts", "× realtime"]
-    headers.append("ok")
-    rows = []
-    for r in records:
-        row: list[Any] = [r["method"], round(r["total_joint_displacement"], 3),
-                          round(r["max_position_error"] * 1e3, 4),
-                          round(np.degrees(r["max_orientation_error"]), 4),
-                          round(r["min_ccp_clearance"] * 1e3, 2), round(r["min_link_clearance"] * 1e3, 2),
-                          round(float(np.median(r["step_times"])) * 1e3, 3) if r["step_times"] else None]
-        if optimum:
-            row.insert(2, round(r["total_joint_displacement"] / optimum, 3))
-        if sim:
-            s = r.get("sim")
-            row += ([round(s["max_position_error"] * 1e3, 3), round(np.degrees(s["max_orientation_error"]), 3),
-                     round(s["min_link_clearance"] * 1e3, 2), s["contacts"], round(s["realtime_factor"], 1)]
-                    if s else [None] * 5)
-        row.append(bool(r["success"]))
-        rows.append(row)
-    print(text_table(headers, rows))
-
-
 def _render(args, arm, problem: Problem, records, rollouts) -> None:
     from mjredund import figures, render
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    optimum = _optimum(records)
+    optimum = optimum_total(records)
     captions = {}
     for r in records:
         m = r["method"]

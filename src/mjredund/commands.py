@@ -1,4 +1,4 @@
-"""The ``mjredund`` command: ``run``, and the other tools, each also a script in scripts/.
+"""The ``mjredund`` command: ``run``, ``verify``, and the other tools, each also a script in scripts/.
 
 ``mjredund run …`` is ``python scripts/run.py …``; ``mjredund TOOL --help`` describes each tool.
 """
@@ -8,11 +8,29 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+from collections.abc import Callable
+from typing import Any
 
 # Tool name -> module with ``main(argv=None) -> int``.
 TOOLS = {
     "run": "mjredund.cli",
+    "verify": "mjredund.verify_cli",
 }
+
+
+def guarded(prog: str, run: Callable[[Any], int], args: Any) -> int:
+    """``run(args)`` under the project's contract: bad input is one line on stderr and exit 2, an
+    interruption exit 130, never a traceback."""
+    from mjredund.errors import MjRedundError
+
+    try:
+        return run(args)
+    except MjRedundError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
 
 
 def _mujoco_unusable(prog: str, exc: BaseException) -> int:

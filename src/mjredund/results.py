@@ -72,13 +72,51 @@ def reference_record(problem: Problem, result: Result, seed: int | None) -> dict
     return record
 
 
+def record_path(problem: Problem, q: np.ndarray, name: str) -> dict[str, Any]:
+    """The record of a joint path ``q`` ``(K + 1, n)`` made by anything: the same figures and verdict as a
+    method's (:func:`reference_record`), named ``name``, with no solver times or iterations."""
+    result = Result(name, np.asarray(q, dtype=float), True, "ok", np.zeros(0, dtype=int), np.zeros(0), {})
+    record = reference_record(problem, result, None)
+    record["solve_time"] = None
+    return record
+
+
+def simulate_record(problem: Problem, record: dict[str, Any], step_time: float | None = None):
+    """Roll the record's joint references out in MuJoCo and verify the motion (:func:`attach_verification`);
+    returns the Rollout. ``step_time`` [s] per reference, default ``simulate.DEFAULT_STEP_TIME``."""
+    from mjredund import simulate as sim
+
+    step_time = sim.DEFAULT_STEP_TIME if step_time is None else step_time
+    rollout = sim.rollout(problem.arm, np.asarray(record["joint_references"], dtype=float), step_time=step_time)
+    attach_verification(problem, record, rollout)
+    return rollout
+
+
+def attach_verification(problem: Problem, record: dict[str, Any], rollout) -> None:
+    """Verify ``rollout`` (the executed motion of the record's references) and add its figures to ``record``.
+
+    A motion that breaks the executed-motion requirement turns the record's verdict into a failure whose
+    message starts with ``simulation:`` (a reference-level failure, found first, is kept).
+    """
+    from mjredund import simulate as sim
+    from mjredund import verify
+
+    ver = verify.verify_rollout(problem.arm, rollout, problem.clearance, problem.references[: len(rollout.q_refs)])
+    record["step_time"] = rollout.step_time
+    record["interpolation"] = sim.INTERPOLATION
+    record["sim"] = ver.to_sim_dict()
+    if record["success"] and not ver.ok:
+        record["success"] = False
+        record["message"] = f"simulation: {ver.message}"
+        record["failed_step"] = ver.failed_step
+
+
 def run_method(problem: Problem, method: str, params=None, seed: int = 0, simulate: bool = False,
                step_time: float | None = None) -> tuple[dict[str, Any], Any]:
     """Solve ``problem`` with ``method``, record it, and (``simulate``) roll it out and verify it.
 
     Returns the record and the rollout (None without simulation). A method that fails part-way is
-    still simulated over the steps it reached; a simulation that breaks the executed-motion requirement
-    turns the record's verdict into a failure whose message starts with ``simulation:``.
+    still simulated over the steps it reached (:func:`simulate_record`).
     """
     from mjredund.solvers import get_method
 
@@ -88,17 +126,4 @@ def run_method(problem: Problem, method: str, params=None, seed: int = 0, simula
     record = reference_record(problem, result, seed if entry.stochastic else None)
     if not simulate:
         return record, None
-    from mjredund import simulate as sim
-    from mjredund import verify
-
-    step_time = sim.DEFAULT_STEP_TIME if step_time is None else step_time
-    rollout = sim.rollout(problem.arm, result.q, step_time=step_time)
-    ver = verify.verify_rollout(problem.arm, rollout, problem.clearance, problem.references[: len(result.q)])
-    record["step_time"] = step_time
-    record["interpolation"] = sim.INTERPOLATION
-    record["sim"] = ver.to_sim_dict()
-    if record["success"] and not ver.ok:
-        record["success"] = False
-        record["message"] = f"simulation: {ver.message}"
-        record["failed_step"] = ver.failed_step
-    return record, rollout
+    return record, simulate_record(problem, record, step_time)

@@ -52,6 +52,7 @@ class Rollout:
     link_distances: np.ndarray  # (T, n) mj_geomDistance of each link geom to the obstacle [m]
     contacts: np.ndarray  # (T, n) number of link–obstacle contacts of each link
     wall_time: float  # [s] spent in the rollout, verification included
+    qvel: np.ndarray | None = None  # (T, n) executed joint velocities [rad/s]
 
     @property
     def realtime_factor(self) -> float:
@@ -206,11 +207,13 @@ def rollout(arm: Arm, q_refs: np.ndarray, step_time: float = DEFAULT_STEP_TIME) 
 
     n = arm.n
     qpos = np.empty((n_steps + 1, n))
+    qvel = np.empty((n_steps + 1, n))
     pose = np.empty((n_steps + 1, 3))
     dist = np.empty((n_steps + 1, n))
     contacts = np.zeros((n_steps + 1, n), dtype=int)
     for i in range(n_steps + 1):
         qpos[i] = data.qpos[qadr]
+        qvel[i] = data.qvel[arm.dof_adr]
         data.ctrl[act] = ctrl[i]
         # mj_step runs the forward pass at sample i and then integrates: afterwards the kinematics,
         # distances and contacts still describe sample i, while qpos is already sample i + 1.
@@ -218,14 +221,20 @@ def rollout(arm: Arm, q_refs: np.ndarray, step_time: float = DEFAULT_STEP_TIME) 
             mujoco.mj_step(model, data)
         else:
             mujoco.mj_forward(model, data)
-        pose[i] = probe.tool_pose(data)
-        dist[i] = probe.link_distances(data)
-        if data.ncon:
-            for link in probe.link_contacts(data):
-                contacts[i, link] += 1
+        pose[i], dist[i], contacts[i] = sample_figures(probe, data)
 
     _check_stable(data)
     return Rollout(
         q_refs=q_refs, step_time=step_time, time=t, qpos=qpos, ctrl=ctrl, tool_pose=pose,
-        link_distances=dist, contacts=contacts, wall_time=time.perf_counter() - wall_start,
+        link_distances=dist, contacts=contacts, wall_time=time.perf_counter() - wall_start, qvel=qvel,
     )
+
+
+def sample_figures(probe: MujocoProbe, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What MuJoCo computed in ``data``'s forward pass: tool pose ``(3,)``, link distances ``(n,)`` [m]
+    and the number of link–obstacle contacts of each link ``(n,)``."""
+    contacts = np.zeros(probe.arm.n, dtype=int)
+    if data.ncon:
+        for link in probe.link_contacts(data):
+            contacts[link] += 1
+    return probe.tool_pose(data), probe.link_distances(data), contacts

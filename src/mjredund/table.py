@@ -5,6 +5,9 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 
 def text_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
@@ -18,6 +21,42 @@ def text_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
                          for c, w, num in zip(row, widths, numeric, strict=True)).rstrip()
 
     return "\n".join([line(cells[0]), "  ".join("-" * w for w in widths)] + [line(r) for r in cells[1:]])
+
+
+def optimum_total(records: Sequence[dict[str, Any]]) -> float | None:
+    """The optimal method's total joint displacement among result records, when it ran and succeeded."""
+    return next((r["total_joint_displacement"] for r in records if r["method"] == "optimal" and r["success"]),
+                None)
+
+
+def summary_table(records: Sequence[dict[str, Any]]) -> str:
+    """The one summary of result records that run.py and verify.py print: figures, gap, simulation, verdict."""
+    optimum = optimum_total(records)
+    headers = ["method", "Σ|Δθ| rad", "pos err mm", "ori err °", "min CCP mm", "min link mm",
+               "ms/step"]
+    if optimum:
+        headers.insert(2, "gap")
+    sim = any("sim" in r for r in records)
+    if sim:
+        headers += ["sim pos mm", "sim ori °", "sim link mm", "contacts", "× realtime"]
+    headers.append("ok")
+    rows = []
+    for r in records:
+        row: list[Any] = [r["method"], round(r["total_joint_displacement"], 3),
+                          round(r["max_position_error"] * 1e3, 4),
+                          round(np.degrees(r["max_orientation_error"]), 4),
+                          round(r["min_ccp_clearance"] * 1e3, 2), round(r["min_link_clearance"] * 1e3, 2),
+                          round(float(np.median(r["step_times"])) * 1e3, 3) if r["step_times"] else None]
+        if optimum:
+            row.insert(2, round(r["total_joint_displacement"] / optimum, 3))
+        if sim:
+            s = r.get("sim")
+            row += ([round(s["max_position_error"] * 1e3, 3), round(np.degrees(s["max_orientation_error"]), 3),
+                     round(s["min_link_clearance"] * 1e3, 2), s["contacts"], round(s["realtime_factor"], 1)]
+                    if s else [None] * 5)
+        row.append(bool(r["success"]))
+        rows.append(row)
+    return text_table(headers, rows)
 
 
 def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:

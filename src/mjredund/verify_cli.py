@@ -1,0 +1,95 @@
+"""Verify a joint path made by anything, or re-verify a recorded executed motion, against the contour task.
+
+TRAJ holds one configuration per reference k = 0 … K (CSV with a header joint1,…,jointN; .npy; .npz with
+the array joint_references; or a JSON result record of this project). The path is checked at the references
+(ε_d, the 10° rule, joint ranges, the mode's clearance, in closed form and by MuJoCo), then rolled out with
+the model's position actuators and its executed motion verified at every physics step, exactly as run.py
+grades a method. --executed re-verifies a motion that run.py --trajectory (or this tool) recorded, without
+simulating it again; its tool pose, distances and contacts are recomputed by MuJoCo from its qpos.
+
+Exit status: 0 when the path met every requirement, 1 when it broke one (the message names the step and
+the requirement), 2 for bad input (a malformed file, a path or recording for another model).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from mjredund.cli import _check_outputs, _Parser, _progress
+from mjredund.commands import guarded
+from mjredund.errors import ParameterError
+from mjredund.model import DEFAULT_MODEL, load_arm
+from mjredund.table import summary_table
+from mjredund.task import CLEARANCE_MODES, Problem
+
+PROG = "verify.py"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from mjredund.simulate import DEFAULT_STEP_TIME
+
+    p = _Parser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("path", nargs="?", metavar="TRAJ", help="the joint path: .csv, .npy, .npz or .json")
+    p.add_argument("--executed", metavar="PATH.npz", help="re-verify this recorded executed motion instead")
+    p.add_argument("--model", default=str(DEFAULT_MODEL), help="MJCF model (default: %(default)s)")
+    p.add_argument("--clearance", choices=CLEARANCE_MODES, default="ccp",
+                   help="the requirement to verify: ccp (the paper's control points) or links (default: ccp)")
+    p.add_argument("--step-time", type=float, default=None,
+                   help=f"simulated seconds per reference step (default: {DEFAULT_STEP_TIME}; --executed: the file's)")
+    p.add_argument("--json", metavar="PATH", help="write the result record as JSON")
+    p.add_argument("--trajectory", metavar="PATH.npz", help="write the executed motion at every physics step")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    return guarded(PROG, _run, build_parser().parse_args(argv))
+
+
+def _run(args: argparse.Namespace) -> int:
+    from mjredund import results, simulate, trajectory
+
+    if (args.path is None) == (args.executed is None):
+        raise ParameterError("give a trajectory file TRAJ or --executed PATH.npz (one of them)")
+    if args.executed and (args.step_time is not None or args.trajectory):
+        raise ParameterError("--executed re-verifies a recorded motion: --step-time and --trajectory do not apply")
+    _check_outputs(argparse.Namespace(json=args.json, trajectory=args.trajectory, render=False))
+    arm = load_arm(args.model)
+    problem = Problem(arm, args.clearance)
+    t0 = time.perf_counter()
+    if args.executed:
+        source = args.executed
+        rollout = trajectory.read_executed(source, arm)
+        _progress(args, f"{Path(source).name}: re-verifying {len(rollout.time) - 1} physics steps "
+                        f"({problem.clearance} mode)…")
+        record = results.record_path(problem, rollout.q_refs, Path(source).name)
+        results.attach_verification(problem, record, rollout)
+    else:
+        source = args.path
+        q = trajectory.read_path(source, arm)
+        step_time = simulate.check_step_time(
+            simulate.DEFAULT_STEP_TIME if args.step_time is None else args.step_time, arm.model.opt.timestep)
+        _progress(args, f"{Path(source).name}: verifying {problem.steps} steps and simulating them "
+                        f"({problem.clearance} mode)…")
+        record = results.record_path(problem, q, Path(source).name)
+        rollout = results.simulate_record(problem, record, step_time)
+    record["source"] = str(source)
+    _progress(args, f"{record['method']}: done in {time.perf_counter() - t0:.2f} s: {record['message']}")
+    print(summary_table([record]))
+    if args.json:
+        from mjredund.files import write_json
+
+        print(f"wrote {write_json(args.json, record)}")
+    if args.trajectory:
+        print(f"wrote {trajectory.write_executed(args.trajectory, arm, rollout, problem.clearance)}")
+    if not record["success"]:
+        print(f"{record['method']}: FAILED: {record['message']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
