@@ -139,15 +139,21 @@ def _numeric(value: Any, source: str) -> np.ndarray:
 def _read_numpy(path: Path, arm: Arm) -> np.ndarray:
     try:
         loaded = np.load(path, allow_pickle=False)
+        if isinstance(loaded, np.ndarray):
+            return _numeric(loaded, str(path))
+        with loaded:  # an .npz is read lazily: its arrays load (and may fail) in here
+            if "joint_references" not in loaded.files:
+                raise MjRedundError(f"{path}: no array 'joint_references' (it holds "
+                                    f"{', '.join(loaded.files) or 'none'})")
+            return _numeric(loaded["joint_references"], f"{path}: joint_references")
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise MjRedundError(f"{path}: not a numpy file ({str(exc).splitlines()[0] if str(exc) else 'unreadable'})") \
-            from None
-    if isinstance(loaded, np.ndarray):
-        return _numeric(loaded, str(path))
-    with loaded:
-        if "joint_references" not in loaded.files:
-            raise MjRedundError(f"{path}: no array 'joint_references' (it holds {', '.join(loaded.files) or 'none'})")
-        return _numeric(loaded["joint_references"], f"{path}: joint_references")
+        if isinstance(exc, MjRedundError):
+            raise
+        raise MjRedundError(f"{path}: not a numpy file ({_first_line(exc)})") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    return str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
 
 
 def _read_record(path: Path, arm: Arm) -> np.ndarray:
@@ -225,8 +231,9 @@ def read_executed(path: str | Path, arm: Arm) -> simulate.Rollout:
                 raise MjRedundError(f"{path}: not an executed motion of this project (no {', '.join(missing)})")
             data = {k: f[k] for k in _KEYS}
     except (OSError, ValueError, EOFError, AttributeError, zipfile.BadZipFile) as exc:
-        raise MjRedundError(f"{path}: not an executed-motion .npz ({str(exc).splitlines()[0] if str(exc) else exc})") \
-            from None
+        if isinstance(exc, MjRedundError):
+            raise
+        raise MjRedundError(f"{path}: not an executed-motion .npz ({_first_line(exc)})") from None
     for key, ndim in _KEYS.items():
         if data[key].ndim != ndim:
             raise MjRedundError(f"{path}: '{key}' must have {ndim} dimension(s), it has {data[key].ndim}")
