@@ -49,7 +49,8 @@ def rows(records: list[dict]) -> list[list]:
         out.append([
             r["method"], r["clearance_mode"],
             PAPER_TOTAL.get(r["method"]) if r["clearance_mode"] == "ccp" else None,
-            round(total, 2), round(total / opt, 3) if opt else None,
+            # A method that stopped part-way has a shorter path: no gap to the optimum's whole circle.
+            round(total, 2), round(total / opt, 3) if opt and r["success"] else None,
             round(r["max_position_error"] * 1e3, 4), round(np.degrees(r["max_orientation_error"]), 4),
             round(r["min_ccp_clearance"] * 1e3, 2), round(r["min_link_clearance"] * 1e3, 2),
             round(float(np.median(r["step_times"])) * 1e3, 3),

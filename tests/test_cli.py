@@ -32,7 +32,8 @@ def _run(capsys, *argv):
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--method", "nope"], "run.py: error: unknown method 'nope'; valid: gpm-mxdc, gpm-rpf, ejm, ga, optimal, mink, all"),
+    (["--method", "nope"],
+     "run.py: error: unknown method 'nope'; valid: gpm-mxdc, gpm-rpf, ejm, ga, optimal, mink, all"),
     (["--method", "ga", "--model", "missing.xml"], "run.py: error: model file not found: missing.xml"),
     (["--method", "ga", "--render", "--no-sim"], "run.py: error: --render shows the simulated motion; drop --no-sim"),
     (["--method", "ga", "--step-time", "0"],

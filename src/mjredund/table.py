@@ -47,8 +47,8 @@ def summary_table(records: Sequence[dict[str, Any]]) -> str:
                           round(np.degrees(r["max_orientation_error"]), 4),
                           round(r["min_ccp_clearance"] * 1e3, 2), round(r["min_link_clearance"] * 1e3, 2),
                           round(float(np.median(r["step_times"])) * 1e3, 3) if r["step_times"] else None]
-        if optimum:
-            row.insert(2, round(r["total_joint_displacement"] / optimum, 3))
+        if optimum:  # a method that stopped part-way has no gap to the optimum's whole circle
+            row.insert(2, round(r["total_joint_displacement"] / optimum, 3) if r["success"] else None)
         if sim:
             s = r.get("sim")
             row += ([round(s["max_position_error"] * 1e3, 3), round(np.degrees(s["max_orientation_error"]), 3),

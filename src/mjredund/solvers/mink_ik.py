@@ -11,22 +11,26 @@ or ``max_iterations`` programmes have been solved. The programme holds
   capsules 1 … n−1; ccp mode, a sphere of radius ``CCP_RADIUS`` at each CCP with minimum distance
   d0 − ``CCP_RADIUS``, which is exactly "the CCP keeps d0 from the obstacle surface".
 
-mink drops a geom pair whose bodies are welded together or parent and child, so link 1 (whose parent is
-the world, which holds the obstacle) would go unguarded, and it ignores geoms without contacts (the CCPs
-are sites). mink therefore plans on a copy of the model file (``planning_model``) in which the obstacle
-sits in a mocap body of its own and each CCP carries its sphere; the simulated and verified model is
-the user's, unchanged.
+mink measures geoms, not sites (the CCPs are sites), and drops a geom pair whose bodies are welded
+together or parent and child, or whose contact bits do not meet: link 1, whose parent is the world that
+holds the obstacle, would go unguarded. mink therefore plans on a copy of the model file
+(``planning_model``) in which the obstacle sits in a mocap body of its own and each CCP carries its
+sphere; the simulated and verified model is the user's, unchanged.
 
 Parameters (``MinkParams``), with mink 1.3's own defaults where it has one: ``damping`` 1e-12 (``solve_ik``),
 ``detection_distance`` 0.01 m and ``collision_gain`` 0.85 (``CollisionAvoidanceLimit``). mink has no default
 for the task costs; ``position_cost`` = ``orientation_cost`` = 1 and ``posture_cost`` = 1e-3 are the values in
 its task docstrings. It has none for ``dt``, the iterations or the solver either: 0.01 s, 20, and ``daqp``.
 
-What the defaults do (measured, seed task): the constraint enters only once a pair is nearer than the
-detection distance, which in links mode is d0 itself, and it then bounds the approach per programme by
-``collision_gain · (d − d0) / dt`` in Δq (mink divides by ``dt`` a bound on a displacement); a link that
-starts a step above d0 can end it below, and the walk stops there. That is mink's behaviour with its own
-defaults and is reported as measured, not tuned away.
+What the defaults do (seed task, ``run.py --method mink``): mink does not keep the d0 it is given, and the
+walk stops it where it breaks it. Links mode: step 101, link 3 at 9.18 mm (10 mm asked), 100 steps done
+in 11.92 rad; ccp mode: step 104, CCP 2 at 13.96 mm (15 mm asked), 103 steps in 12.15 rad; about 0.13 ms
+and one programme a reference. Both causes are in ``CollisionAvoidanceLimit``: a pair enters the
+constraint only once it is nearer than the detection distance (mink's 0.01 m is d0 itself in links mode,
+and below d0 in ccp mode), and its bound on the programme's displacement Δq is
+``collision_gain · (d − d0) / dt``, i.e. 85 times the remaining gap at dt = 0.01 s, so one programme can
+carry a link from outside d0 to well inside it. That is mink with its own defaults, reported as measured;
+``--param dt=1 --param detection_distance=0.015`` (links) or ``0.02`` (ccp) keeps d0 to step 117 and 119.
 """
 
 from __future__ import annotations
