@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import SEED_XML
 
-from mjredund import cli, selfmotion, task, verify_cli
+from mjredund import cli, commands, selfmotion, task, verify_cli
 from mjredund.model import load_arm
 from mjredund.trajectory import write_path_csv
 
@@ -265,3 +265,24 @@ def test_step_time_is_checked_against_the_model(capsys, graded):
     _, _, folder = graded
     code, _, err = _verify(capsys, folder / "path.csv", "--step-time", "0.001")
     assert code == 2 and err == "verify.py: error: step_time must be at least the model timestep 0.002 s, got 0.001\n"
+
+
+def test_a_recording_is_re_verified_in_the_mode_it_was_made_in(capsys, tmp_path):
+    code = cli.main(["--method", "gpm-rpf", "--clearance", "links", "--json", str(tmp_path / "run.json"),
+                     "--trajectory", str(tmp_path / "run.npz"), "--quiet"])
+    record = json.loads((tmp_path / "run.json").read_text())
+    for source in (["--executed", tmp_path / "run.npz"], [tmp_path / "run.json"]):
+        assert _verify(capsys, *source, "--json", tmp_path / "v.json", "--quiet")[0] == code
+        mine = json.loads((tmp_path / "v.json").read_text())
+        assert mine["clearance_mode"] == "links" and mine["d0"] == record["d0"]
+        _same_grading(mine, record)
+    # Asked for the other mode, it grades the same motion against that mode's requirement.
+    _verify(capsys, "--executed", tmp_path / "run.npz", "--clearance", "ccp", "--json", tmp_path / "c.json")
+    assert json.loads((tmp_path / "c.json").read_text())["clearance_mode"] == "ccp"
+
+
+def test_mjredund_verify_is_verify_py(capsys, graded):
+    _, _, folder = graded
+    assert commands.main(["verify", str(folder / "path.csv"), "--quiet"]) == graded[0]
+    assert commands.main(["verify", "missing.csv"]) == 2
+    assert capsys.readouterr().err.endswith("verify.py: error: trajectory file not found: missing.csv\n")

@@ -37,6 +37,7 @@ from mjredund.errors import MjRedundError
 from mjredund.files import write_atomically
 from mjredund.model import Arm
 from mjredund.results import model_sha256
+from mjredund.task import CLEARANCE_MODES
 
 HOME_TOL = 1e-6  # [rad] row 0 against the model's home pose (a path printed with 7 digits passes)
 FIGURE_TOL = 1e-9  # [m, rad] recorded figures against MuJoCo's recomputation
@@ -93,7 +94,7 @@ def _read_csv(path: Path, arm: Arm) -> np.ndarray:
     names = joint_names(arm)
     rows: list[list[float]] = []
     try:
-        with path.open(newline="") as f:
+        with path.open(newline="", encoding="utf-8-sig") as f:  # a spreadsheet may write a BOM
             reader = csv.reader(f)
             header = next(reader, None)
             if header is None:
@@ -180,6 +181,24 @@ def _read_record(path: Path, arm: Arm) -> np.ndarray:
             if not isinstance(v, int | float) or isinstance(v, bool):
                 raise MjRedundError(f"{path}: row {k}, column {names[j]}: {v!r} is not a number")
     return np.array(rows, dtype=float).reshape(len(rows), arm.n)
+
+
+def recorded_clearance(path: str | Path) -> str | None:
+    """The clearance mode a JSON record or an executed-motion ``.npz`` was made in; None for other files
+    or when it cannot be read (reading the file proper reports why)."""
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".json":
+            record = json.loads(path.read_text())
+            mode = record.get("clearance_mode") if isinstance(record, dict) else None
+        elif path.suffix.lower() == ".npz":
+            with np.load(path, allow_pickle=False) as f:
+                mode = str(f["clearance_mode"]) if "clearance_mode" in f.files else None
+        else:
+            return None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None
+    return mode if mode in CLEARANCE_MODES else None
 
 
 def write_path_csv(path: str | Path, arm: Arm, q: np.ndarray) -> Path:

@@ -35,8 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("path", nargs="?", metavar="TRAJ", help="the joint path: .csv, .npy, .npz or .json")
     p.add_argument("--executed", metavar="PATH.npz", help="re-verify this recorded executed motion instead")
     p.add_argument("--model", default=str(DEFAULT_MODEL), help="MJCF model (default: %(default)s)")
-    p.add_argument("--clearance", choices=CLEARANCE_MODES, default="ccp",
-                   help="the requirement to verify: ccp (the paper's control points) or links (default: ccp)")
+    p.add_argument("--clearance", choices=CLEARANCE_MODES, default=None,
+                   help="the requirement to verify: ccp (the paper's control points) or links (default: the mode "
+                        "recorded in a JSON record or an executed motion, else ccp)")
     p.add_argument("--step-time", type=float, default=None,
                    help=f"simulated seconds per reference step (default: {DEFAULT_STEP_TIME}; --executed: the file's)")
     p.add_argument("--json", metavar="PATH", help="write the result record as JSON")
@@ -58,17 +59,17 @@ def _run(args: argparse.Namespace) -> int:
         raise ParameterError("--executed re-verifies a recorded motion: --step-time and --trajectory do not apply")
     _check_outputs(argparse.Namespace(json=args.json, trajectory=args.trajectory, render=False))
     arm = load_arm(args.model)
-    problem = Problem(arm, args.clearance)
+    source = args.executed or args.path
+    mode = args.clearance or trajectory.recorded_clearance(source) or "ccp"
+    problem = Problem(arm, mode)
     t0 = time.perf_counter()
     if args.executed:
-        source = args.executed
         rollout = trajectory.read_executed(source, arm)
         _progress(args, f"{Path(source).name}: re-verifying {len(rollout.time) - 1} physics steps "
                         f"({problem.clearance} mode)…")
         record = results.record_path(problem, rollout.q_refs, Path(source).name)
         results.attach_verification(problem, record, rollout)
     else:
-        source = args.path
         q = trajectory.read_path(source, arm)
         step_time = simulate.check_step_time(
             simulate.DEFAULT_STEP_TIME if args.step_time is None else args.step_time, arm.model.opt.timestep)
