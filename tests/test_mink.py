@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from mjredund import clearance, cli
+from mjredund import clearance, cli, kinematics
 from mjredund.errors import ParameterError
 from mjredund.solvers import METHODS, mink_ik
 from mjredund.task import Problem
@@ -22,27 +22,33 @@ from mjredund.task import Problem
 def test_the_planning_copy_guards_link_1_and_the_user_model_is_untouched(arm):
     ngeom = arm.model.ngeom
     model = mink_ik.planning_model(arm)
-    pairs = mink.CollisionAvoidanceLimit(model, [([f"link{i + 1}" for i in range(arm.n - 1)], ["obstacle_copy"])])
+    pairs = mink.CollisionAvoidanceLimit(model, [([f"link{i + 1}" for i in range(arm.n - 1)], [mink_ik.OBSTACLE])])
     names = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) for pair in pairs.geom_id_pairs for g in pair}
-    assert names == {"link1", "link2", "link3", "obstacle_copy"}
+    assert names == {"link1", "link2", "link3", mink_ik.OBSTACLE}
     # On the model as given, mink drops link 1 (its parent, the world, holds the obstacle).
     given = mink.CollisionAvoidanceLimit(arm.model, [(["link1", "link2", "link3"], ["obstacle"])])
     assert len(given.geom_id_pairs) == 2
     assert arm.model.ngeom == ngeom
 
 
-def test_the_ccp_spheres_measure_the_ccp_distance(arm):
-    """ccp mode is exact: a sphere's distance to the obstacle plus its radius is the CCP's d_p."""
+def test_the_planning_copy_measures_what_the_task_measures(arm):
+    """Faithful in both modes: link distances, the tool pose, and each CCP sphere's distance plus its
+    radius (the CCP's d_p) in the copy equal the task's closed forms."""
     model = mink_ik.planning_model(arm)
     data = mujoco.MjData(model)
-    obstacle = model.geom("obstacle_copy").id
-    spheres = [model.geom(f"mink_ccp{i + 1}").id for i in range(len(arm.ccp_site_ids))]
-    q = np.random.default_rng(3).uniform(-np.pi, np.pi, (50, arm.n))
-    for qt in q:
+    obstacle = model.geom(mink_ik.OBSTACLE).id
+    links = [model.geom(f"link{i + 1}").id for i in range(arm.n - 1)]
+    spheres = [model.geom(mink_ik.CCP_GEOM.format(i + 1)).id for i in range(len(arm.ccp_site_ids))]
+    for qt in np.random.default_rng(3).uniform(-np.pi, np.pi, (50, arm.n)):
         data.qpos[:] = qt
         mujoco.mj_kinematics(model, data)
-        d = [mujoco.mj_geomDistance(model, data, g, obstacle, 1.0, None) + mink_ik.CCP_RADIUS for g in spheres]
-        assert np.allclose(d, clearance.ccp_distances(arm, qt), atol=1e-9)
+        d_links = [mujoco.mj_geomDistance(model, data, g, obstacle, 1.0, None) for g in links]
+        d_ccp = [mujoco.mj_geomDistance(model, data, g, obstacle, 1.0, None) + mink_ik.CCP_RADIUS for g in spheres]
+        closed = clearance.link_distances(arm, qt)[:-1]
+        clear = closed > 0  # MuJoCo's penetration depth is its collider's estimate, the distance is exact
+        assert np.allclose(np.array(d_links)[clear], closed[clear], atol=1e-9)
+        assert np.allclose(d_ccp, clearance.ccp_distances(arm, qt), atol=1e-9)
+        assert np.allclose(data.site("ee").xpos[:2], kinematics.tool_pose(arm, qt)[:2], atol=1e-12)
 
 
 def test_defaults_are_minks_own_where_it_has_one():

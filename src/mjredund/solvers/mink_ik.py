@@ -43,6 +43,7 @@ import mujoco
 import numpy as np
 import qpsolvers
 
+from mjredund import kinematics
 from mjredund.errors import ModelError, ParameterError
 from mjredund.model import Arm
 from mjredund.params import Params, choice, integer, number
@@ -52,7 +53,7 @@ from mjredund.task import Problem
 # The CCP spheres of the planning copy [m]: small, so that the detection distance (measured from the sphere's
 # surface) means nearly what it means for a link; their minimum distance is d0 less this radius.
 CCP_RADIUS = 1e-4
-OBSTACLE_BODY = "mink_obstacle"  # names of what the planning copy adds
+OBSTACLE = "mink_obstacle"  # names of the body and geom that the planning copy adds, and of its CCP spheres
 CCP_GEOM = "mink_ccp{}"
 # QP back ends that qpsolvers can drive; a choice is accepted only if it is installed here.
 SOLVERS = ("daqp", "quadprog", "osqp", "proxqp", "clarabel", "piqp", "highs", "cvxopt")
@@ -90,22 +91,31 @@ class MinkParams(Params):
 
 def planning_model(arm: Arm) -> mujoco.MjModel:
     """The arm's model file compiled with what mink needs (module docstring): the obstacle moved into a
-    mocap body, a sphere of radius CCP_RADIUS at each CCP. Joints, bodies and sites are unchanged."""
+    mocap body, a sphere of radius CCP_RADIUS at each CCP, contact bits that pass mink's filter for exactly
+    the guarded pairs (the copy is never simulated). Joints, bodies and sites are unchanged."""
     if not Path(arm.path).is_file():
         raise ModelError(f"mink plans on a copy of the model file, and model '{arm.path}' has none")
+    model = arm.model
     spec = mujoco.MjSpec.from_file(str(arm.path))
-    obstacle = spec.geom("obstacle")
-    body = spec.worldbody.add_body(name=OBSTACLE_BODY, mocap=True, pos=obstacle.pos, quat=obstacle.quat)
-    body.add_geom(name="obstacle_copy", type=obstacle.type, size=obstacle.size, contype=obstacle.contype,
-                  conaffinity=obstacle.conaffinity)
-    spec.delete(obstacle)
-    for i in range(len(arm.ccp_site_ids)):
-        site = spec.site(f"ccp{i + 1}")
-        # Contact bits that meet the obstacle's (mink's filter); the copy is never simulated.
-        site.parent.add_geom(name=CCP_GEOM.format(i + 1), type=mujoco.mjtGeom.mjGEOM_SPHERE,
-                             size=[CCP_RADIUS, 0, 0], pos=site.pos, contype=int(obstacle.conaffinity),
-                             conaffinity=0, density=0.0)
-    return spec.compile()
+    og = arm.obstacle_geom_id
+    # The compiled placement and size, whatever way the file gives them (pos, fromto, euler, classes).
+    body = spec.worldbody.add_body(name=OBSTACLE, mocap=True, pos=model.geom_pos[og], quat=model.geom_quat[og])
+    body.add_geom(name=OBSTACLE, type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=model.geom_size[og], contype=0,
+                  conaffinity=1)
+    spec.delete(spec.geom("obstacle"))
+    for i in range(arm.n - 1):
+        link = spec.geom(f"link{i + 1}")
+        link.contype, link.conaffinity = 1, 0
+    for i, sid in enumerate(arm.ccp_site_ids):
+        parent = spec.body(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.site_bodyid[sid])))
+        parent.add_geom(name=CCP_GEOM.format(i + 1), type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[CCP_RADIUS, 0, 0],
+                        pos=model.site_pos[sid], contype=1, conaffinity=0, density=0.0)
+    tool = spec.geom(f"link{arm.n}")
+    tool.contype, tool.conaffinity = 0, 0
+    try:
+        return spec.compile()
+    except ValueError as exc:
+        raise ModelError(f"mink's planning copy of {arm.path} does not compile: {str(exc).strip()}") from None
 
 
 def solve(problem: Problem, params: MinkParams | None = None, rng=None) -> Result:
@@ -125,15 +135,19 @@ def solve(problem: Problem, params: MinkParams | None = None, rng=None) -> Resul
         minimum = problem.d0 - CCP_RADIUS
     limits = [
         mink.ConfigurationLimit(model),
-        mink.CollisionAvoidanceLimit(model, [(guarded, ["obstacle_copy"])], gain=params.collision_gain,
+        mink.CollisionAvoidanceLimit(model, [(guarded, [OBSTACLE])], gain=params.collision_gain,
                                      minimum_distance_from_collisions=minimum,
                                      collision_detection_distance=params.detection_distance),
     ]
     q_full = config.q.copy()
     q_full[qadr] = arm.home
     config.update(q_full)
-    height = float(config.data.site("ee").xpos[2])
-    targets = [mink.SE3.from_rotation_and_translation(mink.SO3.from_z_radians(phi), np.array([x, y, height]))
+    # The target frames: the home frame of site ee turned about z to φ_d and moved to (x_d, y_d) at its height.
+    home = config.get_transform_frame_to_world("ee", "site")
+    phi0 = kinematics.tool_pose(arm, arm.home)[2]
+    height = home.translation()[2]
+    targets = [mink.SE3.from_rotation_and_translation(mink.SO3.from_z_radians(phi - phi0) @ home.rotation(),
+                                                      np.array([x, y, height]))
                for x, y, phi in problem.references]
 
     def step(k: int, q_prev: np.ndarray) -> StepOutcome:
