@@ -34,6 +34,10 @@ DEFAULT_D0 = {"ccp": 0.015, "links": 0.010}
 MAX_JOINT_STEP = math.radians(10.0)
 # The tool rides on the contour; its capsule may dip this far into the obstacle [m].
 TOOL_CLEARANCE = -0.5e-3
+# A plan that rides on "not touching" (ccp mode) keeps its links this far off the obstacle [m]: the
+# executed motion runs between the references, where the interpolated joint path sags towards the
+# obstacle by ~10 µm over a 3° contour step, and the servos track to ~2 µm. The optimum plans with it.
+LINK_TOUCH_MARGIN = 5e-5
 # mj_geomDistance and the closed form agree to ~1e-11 [m]: a path that keeps exactly d0 passes.
 CLEARANCE_SLACK = 1e-9
 

@@ -36,12 +36,8 @@ from mjredund import clearance, selfmotion
 from mjredund.errors import ParameterError
 from mjredund.params import Params, flag, integer, number
 from mjredund.solvers.base import Result
-from mjredund.task import MAX_JOINT_STEP, TOOL_CLEARANCE, Problem
+from mjredund.task import LINK_TOUCH_MARGIN, MAX_JOINT_STEP, TOOL_CLEARANCE, Problem
 
-# [m] ccp mode: how far links 1..n−1 must stay off the obstacle for "not touching". Above 0 because the
-# executed motion runs between the references: the interpolated joint path sags towards the obstacle
-# by ~10 µm over a 3° contour step where a link rides on it, and the servos track to ~2 µm.
-LINK_TOUCH_MARGIN = 5e-5
 _TUBE_SHRINK = 4.0  # each refinement level divides the θ1 spacing by this (8: 15 % faster, but on rough
 # landscapes it settles in worse local optima, e.g. 0.04 rad above 4 on a generated task)
 _MIN_GAIN = 1e-9  # [rad] a pass that gains less ends its level
