@@ -282,3 +282,13 @@ def test_feasibility_is_read_from_the_optimal_runs_when_the_sweep_has_them(suite
 def test_angle_list_parameters_are_one_value_each():
     grids = sweep_cli.parse_grid(["ga.delta_theta=(0.07,0.12,0.14,0.07),(0.05,0.1,0.1,0.05)"], ["ga"])
     assert [g["delta_theta"] for g in grids["ga"]] == [(0.07, 0.12, 0.14, 0.07), (0.05, 0.1, 0.1, 0.05)]
+
+
+def test_a_method_that_reads_the_model_file_runs_in_a_sweep(suite_file, serial_db, tmp_path):
+    # mink builds its planning model from the model file: workers give every task one.
+    tasks, _ = suites.load_tasks(suite_file)
+    cases = sweep.plan_cases(tasks[:1], ["mink"], ["ccp"], [0], {})
+    db = fresh_copy(serial_db, tmp_path / "mink.sqlite")
+    sweep.run_sweep(db, tasks[:1], cases, sweep.InlinePool(), progress=False)
+    ((status, error),) = sqlite3.connect(db).execute("SELECT status, error FROM runs").fetchall()
+    assert status in ("ok", "failed"), error

@@ -10,20 +10,24 @@ becomes a row with status ``error`` or ``timeout``.
 
 from __future__ import annotations
 
+import atexit
 import collections
 import hashlib
 import importlib
 import json
 import multiprocessing as mp
 import multiprocessing.connection
+import shutil
 import signal
 import socket
+import tempfile
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -94,13 +98,29 @@ def plan_cases(tasks: Sequence, methods: Sequence[str], modes: Sequence[str], se
 _ARMS: collections.OrderedDict = collections.OrderedDict()
 
 
+_TASK_DIR: list[Path] = []  # this process's folder of task model files, made when first needed
+
+
+def _task_file(task_id: str, name: str, model: str) -> Path:
+    """The task's MJCF text as a file of this worker process (a method may read the model file, as mink
+    does to build its planning copy): ``<tmp>/<task_id>/<name>.xml``, so the arm keeps the task's name."""
+    if not _TASK_DIR:
+        _TASK_DIR.append(Path(tempfile.mkdtemp(prefix="mjredund-tasks-")))
+        atexit.register(shutil.rmtree, _TASK_DIR[0], True)
+    path = _TASK_DIR[0] / task_id / f"{name}.xml"
+    if not path.is_file():
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(model)
+    return path
+
+
 def _arm(task_id: str, name: str, model: str):
     """The task's compiled model, loaded once per worker process."""
-    from mjredund.model import load_arm_from_string
+    from mjredund.model import load_arm
 
     arm = _ARMS.get(task_id)
     if arm is None:
-        arm = _ARMS[task_id] = load_arm_from_string(model, name)
+        arm = _ARMS[task_id] = load_arm(_task_file(task_id, name, model))
         while len(_ARMS) > _ARM_CACHE_SIZE:
             _ARMS.popitem(last=False)
     else:
