@@ -23,7 +23,7 @@ import numpy as np
 from mjredund import clearance, kinematics, selfmotion
 from mjredund.errors import MjRedundError, ModelError
 from mjredund.model import Arm, load_arm, load_arm_from_string
-from mjredund.task import DEFAULT_D0
+from mjredund.task import DEFAULT_D0, pose_error, references
 
 LINK_RADIUS = 0.005  # [m] capsule radius of every link (models/README.md)
 OBSTACLE_HALF_HEIGHT = 0.1  # [m]
@@ -312,9 +312,7 @@ def choose_home(arm: Arm, margin: float, rng: np.random.Generator, rule: str = "
     """A configuration on the self-motion of the start pose with both modes' clearance plus ``margin``:
     ``random`` draws it uniformly among those, ``widest`` takes the clearest (n = 4: a θ1 grid on both
     elbow branches; n > 4: seeded Gauss–Newton from random starts). None if there is none."""
-    pose = np.array([arm.obstacle_centre[0] + arm.obstacle_radius * math.cos(arm.contour_alpha0),
-                     arm.obstacle_centre[1] + arm.obstacle_radius * math.sin(arm.contour_alpha0),
-                     arm.contour_phi0])
+    pose = references(arm)[0]  # k = 0 of eq. 25: the contour's start
     if arm.n == MIN_JOINTS:
         theta1 = np.linspace(-math.pi, math.pi, _HOME_GRID, endpoint=False)
         qs, ok = [], []
@@ -342,11 +340,9 @@ def _gauss_newton_homes(arm: Arm, pose: np.ndarray, rng: np.random.Generator) ->
     Gauss–Newton with the pseudo-inverse (each start drifts to its nearest point of the self-motion)."""
     q = rng.uniform(-math.pi, math.pi, size=(_HOME_STARTS, arm.n))
     for _ in range(_HOME_ITERATIONS):
-        err = kinematics.tool_pose(arm, q) - pose
-        err[:, 2] = np.remainder(err[:, 2] + math.pi, 2 * math.pi) - math.pi
+        err = pose_error(kinematics.tool_pose(arm, q), pose)
         q = q - np.einsum("pnk,pk->pn", np.linalg.pinv(kinematics.pose_jacobian(arm, q)), err)
-    err = kinematics.tool_pose(arm, q) - pose
-    err[:, 2] = np.remainder(err[:, 2] + math.pi, 2 * math.pi) - math.pi
+    err = pose_error(kinematics.tool_pose(arm, q), pose)
     return q[np.all(np.abs(err) <= _HOME_POSE_TOL, axis=1)]
 
 
