@@ -17,17 +17,13 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
+from mjredund.cli import _Parser
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.task import CLEARANCE_MODES
 
 PROG = "sweep.py"
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, not the usage block
-        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,16 +56,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    from mjredund.commands import guarded
+
+    return guarded(PROG, _interruptible, build_parser().parse_args(argv))
+
+
+def _interruptible(args: argparse.Namespace) -> int:
     try:
         return _run(args)
-    except MjRedundError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
-        print(f"{PROG}: interrupted; the rows written so far are kept, the same command resumes",
-              file=sys.stderr)
-        return 130
+        print(f"{PROG}: the rows written so far are kept; the same command resumes", file=sys.stderr)
+        raise
 
 
 def parse_grid(items: list[str], methods: list[str]) -> dict[str, list[dict[str, Any]]]:
