@@ -36,7 +36,7 @@ def _run(capsys, *argv):
     (["--method", "ga", "--model", "missing.xml"], "run.py: error: model file not found: missing.xml"),
     (["--method", "ga", "--render", "--no-sim"], "run.py: error: --render shows the simulated motion; drop --no-sim"),
     (["--method", "ga", "--step-time", "0"],
-     "run.py: error: --step-time must be a positive number of seconds, it is 0"),
+     "run.py: error: --step-time must be a positive number of seconds, at most 10, it is 0"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path, argv, message):
     out_json = tmp_path / "r.json"
@@ -51,8 +51,8 @@ def test_unusable_outputs_and_options_are_refused_before_any_work(capsys, tmp_pa
     (tmp_path / "taken").write_text("a file, not a folder")
     cases = [
         (["--no-sim", "--json", str(tmp_path)], f"run.py: error: --json must name a file, '{tmp_path}' is a folder"),
-        (["--render", "--out", str(tmp_path / "taken" / "v")], "run.py: error: --out: cannot create folder "),
-        (["--no-sim", "--seed", "-1"], "run.py: error: --seed must be a whole number ≥ 0, it is -1"),
+        (["--render", "--out", str(tmp_path / "taken" / "v")], f"run.py: error: --out: cannot write '{tmp_path / 'taken' / 'v'}': '{tmp_path / 'taken'}' is a file"),
+        (["--no-sim", "--seed", "-1"], "run.py: error: --seed must be a whole number in [0, 2^63 - 1], it is -1"),
         (["--step-time", "0.001"], "run.py: error: step_time must be at least the model timestep 0.002 s, got 0.001"),
     ]
     for argv, message in cases:

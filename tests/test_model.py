@@ -64,7 +64,7 @@ REFUSALS = [
      "model has no actuator named 'joint4' " + CONVENTIONS),
     ('size="0.03 0.1"', 'size="0.03 0.05"', "geom 'obstacle' has half-height 0.05 m; it must be at least 0.1 m"),
     ('<numeric name="contour_steps" data="120"/>', '<numeric name="contour_steps" data="2.5"/>',
-     "custom numeric 'contour_steps' must be a whole number ≥ 1, it is 2.5"),
+     "custom numeric 'contour_steps' must be a whole number in [1, 3600], it is 2.5"),
     # The obstacle centre as the paper prints it, (0, 0.2): its own θ0 is then far off the contour.
     ('pos="0.2 0 0" size="0.03 0.1"', 'pos="0 0.2 0" size="0.03 0.1"',
      "keyframe 'home' puts the tool tip at (0.2291, -0.0009), 282.9 mm from the contour start "

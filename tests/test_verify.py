@@ -91,8 +91,9 @@ def test_tracking_loss_is_named_with_time_and_step(arm, good):
         pose[i, column] += offset
         v = verify_rollout(arm, dataclasses.replace(ro, tool_pose=pose), "ccp")
         assert not v.ok
-        assert v.message.startswith(f"tool leaves its reference path at t = {ro.time[i]:.3f} s (step 6): ")
-        assert v.message.endswith("(allowed 1 mm, 0.2°)")
+        assert v.message.startswith(f"the servos could not follow the reference path at a step time of "
+                                    f"{ro.step_time:g} s: the tool is ")
+        assert f"off it at t = {ro.time[i]:.3f} s (step 6) (allowed 1 mm, 0.2°); try a longer step time" in v.message
 
 
 def test_the_earliest_broken_requirement_is_named(arm, good):

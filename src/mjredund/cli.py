@@ -1,13 +1,14 @@
 """Solve the contour task with one method or all, simulate it in MuJoCo, verify, render.
 
-Exit status: 0 when every method met its requirements, 1 when a method ran but broke one (the
-message names the step and the requirement), 2 for bad input.
+Exit status: 0 when every method met its requirements; 1 when a method ran but broke one (the
+message names the step, the requirement and who broke it, the method or the simulation); 2 for
+input that cannot be used (one line, nothing written); 130 when interrupted. docs/limits.md lists
+the size bounds.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -15,6 +16,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from mjredund.cli_support import check_distinct, check_output_dir, check_output_file, heartbeat, run_main
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.solvers import METHODS, get_method
@@ -22,6 +24,7 @@ from mjredund.table import text_table
 from mjredund.task import CLEARANCE_MODES, Problem
 
 DEFAULT_OUT = Path("videos")
+MAX_SEED = 2**63 - 1  # a seed fits a signed 64-bit integer (the results database stores it)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -53,15 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return _run(args)
-    except MjRedundError as exc:
-        print(f"run.py: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("run.py: interrupted", file=sys.stderr)
-        return 130
+    return run_main("run.py", lambda: _run(build_parser().parse_args(argv)))
 
 
 def _progress(args: argparse.Namespace, text: str) -> None:
@@ -70,29 +65,20 @@ def _progress(args: argparse.Namespace, text: str) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    methods = list(METHODS) if args.method == "all" else [args.method]
-    for m in methods:
-        get_method(m)
-    if not np.isfinite(args.step_time) or args.step_time <= 0:
-        raise ParameterError(f"--step-time must be a positive number of seconds, it is {args.step_time:g}")
-    overrides = _parse_params(args.param)
-    if overrides and len(methods) > 1:
-        raise ParameterError("--param applies to one method; name it with --method")
-    params = get_method(methods[0]).parse_params(overrides) if overrides else None
-    if args.render and args.no_sim:
-        raise ParameterError("--render shows the simulated motion; drop --no-sim")
-    if args.seed < 0:
-        raise ParameterError(f"--seed must be a whole number ≥ 0, it is {args.seed}")
+    methods, params = _check_options(args)
+    _check_outputs(args, methods)
     if args.render:
         from mjredund import render
 
         render.check_gl()
-    _check_outputs(args)
     arm = load_arm(args.model)
+    steps = arm.contour_steps
     if not args.no_sim:
         from mjredund.simulate import check_step_time
 
-        check_step_time(args.step_time, arm.model.opt.timestep)
+        check_step_time(args.step_time, arm.model.opt.timestep, steps)
+    if args.render:
+        render.check_model(arm, duration=steps * args.step_time)
     problem = Problem(arm, args.clearance)
     if args.method == "all":
         from mjredund.selfmotion import check_one_redundancy
@@ -110,7 +96,7 @@ def _run(args: argparse.Namespace) -> int:
         if ro is not None:
             rollouts[m] = ro
     _print_summary(records)
-    if args.json:
+    if args.json is not None:
         from mjredund.files import write_json
 
         path = write_json(args.json, records if args.method == "all" else records[0])
@@ -123,24 +109,37 @@ def _run(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _check_outputs(args: argparse.Namespace) -> None:
-    """Refuse, before any work, output places that cannot be written."""
-    if args.json:
-        target = Path(args.json)
-        if target.is_dir():
-            raise ParameterError(f"--json must name a file, '{args.json}' is a folder")
-        _check_folder(target.parent, "--json")
+def _check_options(args: argparse.Namespace) -> tuple[list[str], Any]:
+    """The methods to run and the parameters of the one named, or ParameterError for a bad option."""
+    from mjredund.simulate import MAX_STEP_TIME
+
+    methods = list(METHODS) if args.method == "all" else [get_method(args.method).name]
+    if not (np.isfinite(args.step_time) and 0 < args.step_time <= MAX_STEP_TIME):
+        raise ParameterError(f"--step-time must be a positive number of seconds, at most {MAX_STEP_TIME:g}, "
+                             f"it is {args.step_time:g}")
+    overrides = _parse_params(args.param)
+    if overrides and len(methods) > 1:
+        raise ParameterError("--param applies to one method; name it with --method")
+    params = get_method(methods[0]).parse_params(overrides) if overrides else None
+    if args.render and args.no_sim:
+        raise ParameterError("--render shows the simulated motion; drop --no-sim")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise ParameterError(f"--seed must be a whole number in [0, 2^63 - 1], it is {args.seed}")
+    return methods, params
+
+
+def _check_outputs(args: argparse.Namespace, methods: list[str]) -> None:
+    """Refuse, before any work and without creating anything, outputs that cannot be written or that
+    would overwrite one another."""
+    outputs: list[tuple[str, Path]] = []
     if args.render:
-        _check_folder(Path(args.out), "--out")
-
-
-def _check_folder(folder: Path, option: str) -> None:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ParameterError(f"{option}: cannot create folder '{folder}': {exc.strerror}") from None
-    if not os.access(folder, os.W_OK):
-        raise ParameterError(f"{option}: folder '{folder}' is not writable")
+        out = check_output_dir(args.out, "--out")
+        for name in methods + (["compare"] if len(methods) > 1 else []):
+            outputs += [("the video that --render writes", out / f"{name}.mp4"),
+                        ("the figure that --render writes", out / f"{name}.png")]
+    if args.json is not None:
+        outputs.append(("--json", check_output_file(args.json, "--json")))
+    check_distinct(outputs)
 
 
 def _parse_params(items: list[str]) -> dict[str, str]:
@@ -160,8 +159,9 @@ def _solve_one(args: argparse.Namespace, problem: Problem, method: str, params=N
     verb = "solving and simulating" if not args.no_sim else "solving"
     _progress(args, f"{method}: {verb} {problem.steps} steps ({problem.clearance} mode)…")
     t0 = time.perf_counter()
-    record, rollout = run_method(problem, method, params, seed=args.seed, simulate=not args.no_sim,
-                                 step_time=args.step_time)
+    with heartbeat(f"{method}: still {verb}", quiet=args.quiet):
+        record, rollout = run_method(problem, method, params, seed=args.seed, simulate=not args.no_sim,
+                                     step_time=args.step_time)
     _progress(args, f"{method}: done in {time.perf_counter() - t0:.2f} s: {record['message']}")
     return record, rollout
 
@@ -204,8 +204,7 @@ def _print_summary(records: list[dict[str, Any]]) -> None:
 def _render(args, arm, problem: Problem, records, rollouts) -> None:
     from mjredund import figures, render
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = Path(args.out)  # made when the first file is written
     optimum = _optimum(records)
     captions = {}
     for r in records:
@@ -218,13 +217,16 @@ def _render(args, arm, problem: Problem, records, rollouts) -> None:
                        f"min link {r['sim']['min_link_clearance'] * 1e3:.1f} mm, "
                        f"{'ok' if r['success'] else 'FAILED'}")
         _progress(args, f"{m}: rendering video…")
-        video = render.render_rollout(arm, rollouts[m], out / f"{m}.mp4", label=label)
+        with heartbeat(f"{m}: still rendering", quiet=args.quiet):
+            video = render.render_rollout(arm, rollouts[m], out / f"{m}.mp4", label=label)
         print(f"wrote {video}")
         fig = figures.plot_arm_sequence(arm, np.asarray(r["joint_references"]), out / f"{m}.png", title=label)
         print(f"wrote {fig}")
     if len(rollouts) > 1:
         _progress(args, "rendering the side-by-side comparison…")
-        print(f"wrote {render.render_comparison(arm, rollouts, out / 'compare.mp4', captions=captions)}")
+        with heartbeat("still rendering the comparison", quiet=args.quiet):
+            video = render.render_comparison(arm, rollouts, out / "compare.mp4", captions=captions)
+        print(f"wrote {video}")
         q_by = {r["method"]: np.asarray(r["joint_references"]) for r in records if r["method"] in rollouts}
         fig = figures.plot_comparison(arm, q_by, out / "compare.png", clearance_mode=problem.clearance)
         print(f"wrote {fig}")

@@ -17,27 +17,37 @@ from mjredund.errors import MjRedundError
 def write_atomically(path: str | Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` on a temporary path beside ``path``, then rename it to ``path``.
 
-    A failure or an interruption leaves nothing behind. The temporary name keeps the suffix, which
-    ffmpeg and matplotlib read as the format. The file gets the usual permissions (0644 under umask 022).
+    A failure or an interruption leaves nothing behind, not even the folders it made. The temporary
+    name keeps the suffix, which ffmpeg and matplotlib read as the format, and is no longer than the
+    final name allows. The file gets the usual permissions (0644 under umask 022).
     """
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{path.suffix}")
+    # The stem is cut so that the temporary name fits wherever the final name (≤ 255 bytes) fits.
+    stem = os.fsencode(path.stem)[:_TMP_STEM].decode(errors="ignore")
+    tmp = path.with_name(f".{stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{path.suffix}")
+    made = [p for p in path.parents if not p.exists()]
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         write(tmp)
         os.replace(tmp, path)
     except OSError as exc:
-        _discard(tmp)
+        _discard(tmp, made)
         raise MjRedundError(f"cannot write {path}: {exc.strerror or exc}") from None
     except BaseException:
-        _discard(tmp)
+        _discard(tmp, made)
         raise
     return path
 
 
-def _discard(tmp: Path) -> None:
+_TMP_STEM = 150  # [bytes] of the final stem kept in the temporary name
+
+
+def _discard(tmp: Path, made: list[Path]) -> None:
     with contextlib.suppress(OSError):
         tmp.unlink(missing_ok=True)
+    for folder in made:  # innermost first; a folder that something else filled meanwhile stays
+        with contextlib.suppress(OSError):
+            folder.rmdir()
 
 
 def strict_json(value: Any) -> Any:

@@ -18,6 +18,10 @@ DEFAULT_STEPS = 120
 HOME_POSITION_TOL = 2e-3  # [m]  home tool tip to the contour start, at most
 HOME_ANGLE_TOL = math.radians(2.0)  # [rad]
 MIN_OBSTACLE_HALF_HEIGHT = 0.1  # [m]  keeps MuJoCo's penetration normals in the plane
+# Upper bounds on what a model may ask for (docs/limits.md): each keeps a run well under 2 GiB.
+MAX_CONTOUR_STEPS = 3600  # references of the contour task: one turn at 0.1°, ten at 1°
+MAX_JOINTS = 32  # hinge joints of the chain
+MAX_COORDINATE = 1e3  # [m] |position| and size of every element; beyond it the 1 mm tolerance drowns in rounding
 _PLANAR_TOL = 1e-9
 
 
@@ -79,22 +83,23 @@ def load_arm(path: str | Path = DEFAULT_MODEL) -> Arm:
     path = Path(path)
     if not path.is_file():
         raise ModelError(f"model file not found: {path}")
-    try:
-        model = mujoco.MjModel.from_xml_path(str(path))
-    except ValueError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unknown error"
-        raise ModelError(f"cannot load model {path}: {first}") from None
-    return _read_arm(model, str(path))
+    return _read_arm(_compile(mujoco.MjModel.from_xml_path, str(path), str(path)), str(path))
 
 
 def load_arm_from_string(xml: str, name: str = "<string>") -> Arm:
     """Like load_arm, for MJCF text (tests and generated models)."""
-    try:
-        model = mujoco.MjModel.from_xml_string(xml)
-    except ValueError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "unknown error"
-        raise ModelError(f"cannot load model {name}: {first}") from None
-    return _read_arm(model, name)
+    return _read_arm(_compile(mujoco.MjModel.from_xml_string, xml, name), name)
+
+
+def _compile(load, source: str, name: str) -> mujoco.MjModel:
+    """MuJoCo's compile of ``source``; its errors as one-line ModelErrors, its warnings kept off MUJOCO_LOG.TXT."""
+    from mjredund.cli_support import mujoco_warnings, one_line
+
+    with mujoco_warnings():
+        try:
+            return load(source)
+        except ValueError as exc:
+            raise ModelError(f"cannot load model {name}: {one_line(exc) or 'unknown error'}") from None
 
 
 def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
@@ -124,12 +129,66 @@ def _read_chain(model: mujoco.MjModel) -> int:
     n = 0
     while _id(model, mujoco.mjtObj.mjOBJ_JOINT, f"joint{n + 1}") >= 0:
         n += 1
+        if n > MAX_JOINTS:
+            raise ModelError(f"model has more than {MAX_JOINTS} joints 'joint1', 'joint2', ...; at most {MAX_JOINTS}")
     if n < 2:
         raise ModelError("model has no hinge joints 'joint1', 'joint2', ... (models/README.md: at least 2)")
     return n
 
 
+# The model arrays that the loader, the simulation or the renderer read: (attribute, object, what).
+_NUMBERS = (
+    [(f"body_{a}", mujoco.mjtObj.mjOBJ_BODY, "body") for a in ("pos", "quat", "ipos", "iquat", "mass", "inertia")]
+    + [(f"jnt_{a}", mujoco.mjtObj.mjOBJ_JOINT, "joint") for a in ("pos", "axis", "range", "stiffness", "margin")]
+    + [(f"dof_{a}", mujoco.mjtObj.mjOBJ_JOINT, "joint") for a in ("damping", "armature", "frictionloss")]
+    + [(f"geom_{a}", mujoco.mjtObj.mjOBJ_GEOM, "geom") for a in ("pos", "quat", "size", "margin", "friction",
+                                                                  "solref", "solimp")]
+    + [(f"site_{a}", mujoco.mjtObj.mjOBJ_SITE, "site") for a in ("pos", "quat", "size")]
+    + [(f"actuator_{a}", mujoco.mjtObj.mjOBJ_ACTUATOR, "actuator")
+       for a in ("gainprm", "biasprm", "dynprm", "gear", "ctrlrange", "forcerange")]
+    + [(f"key_{a}", mujoco.mjtObj.mjOBJ_KEY, "keyframe") for a in ("qpos", "ctrl", "time")]
+    + [(f"cam_{a}", mujoco.mjtObj.mjOBJ_CAMERA, "camera") for a in ("pos", "quat", "fovy")]
+    + [(f"light_{a}", mujoco.mjtObj.mjOBJ_LIGHT, "light") for a in ("pos", "dir")]
+)
+_PLACES = ("body_pos", "body_ipos", "geom_pos", "geom_size", "site_pos", "jnt_pos")
+
+
+def _name(model: mujoco.MjModel, obj: mujoco.mjtObj, idx: int) -> str:
+    return mujoco.mj_id2name(model, obj, idx) or f"#{idx}"
+
+
+def _check_numbers(model: mujoco.MjModel) -> None:
+    """Every number that the arm, the simulation and the renderer read must be finite, and every
+    position and size at most MAX_COORDINATE: a NaN would otherwise surface far away, as a NaN pose error."""
+    opt = model.opt
+    if not (math.isfinite(opt.timestep) and opt.timestep > 0):
+        raise ModelError(f"option timestep must be a positive number of seconds, it is {opt.timestep:g}")
+    for what, values in (("gravity", opt.gravity), ("wind", opt.wind), ("density", [opt.density]),
+                         ("viscosity", [opt.viscosity])):
+        if not np.all(np.isfinite(values)):
+            raise ModelError(f"option {what} must be finite, it is {np.asarray(values).tolist()}")
+    for attr, obj, kind in _NUMBERS:
+        values = np.asarray(getattr(model, attr), dtype=float)
+        bad = ~np.isfinite(values.reshape(len(values), -1)).all(axis=1) if values.size else []
+        if np.any(bad):
+            idx = int(np.argmax(bad))
+            owner = int(model.dof_jntid[idx]) if attr.startswith("dof_") else idx
+            raise ModelError(f"{kind} '{_name(model, obj, owner)}' has a non-finite {attr.split('_', 1)[1]} "
+                             f"({values[idx].tolist()}); every number in the model must be finite")
+        if attr in _PLACES and values.size and np.abs(values).max() > MAX_COORDINATE:
+            idx = int(np.argmax(np.abs(values.reshape(len(values), -1)).max(axis=1)))
+            raise ModelError(f"{kind} '{_name(model, obj, idx)}' has {attr.split('_', 1)[1]} "
+                             f"{values[idx].tolist()}; positions and sizes must be within {MAX_COORDINATE:g} m")
+    for nid in range(model.nnumeric):
+        adr, size = model.numeric_adr[nid], model.numeric_size[nid]
+        data = model.numeric_data[adr:adr + size]
+        if not np.all(np.isfinite(data)):
+            raise ModelError(f"custom numeric '{_name(model, mujoco.mjtObj.mjOBJ_NUMERIC, nid)}' must be finite, "
+                             f"it is {' '.join(f'{v:g}' for v in data)}")
+
+
 def _read_arm(model: mujoco.MjModel, path: str) -> Arm:
+    _check_numbers(model)
     n = _read_chain(model)
     obj = mujoco.mjtObj
     joint_ids, body_ids, geom_ids, act_ids = [], [], [], []
@@ -259,11 +318,12 @@ def _read_arm(model: mujoco.MjModel, path: str) -> Arm:
     step = numeric("contour_step")
     step = DEFAULT_STEP if step is None else step
     steps_f = numeric("contour_steps")
-    steps = DEFAULT_STEPS if steps_f is None else int(round(steps_f))
-    if steps_f is not None and (steps_f != steps or steps < 1):
-        raise ModelError(f"custom numeric 'contour_steps' must be a whole number ≥ 1, it is {steps_f:g}")
-    if not math.isfinite(step) or step == 0:
-        raise ModelError(f"custom numeric 'contour_step' must be a non-zero angle, it is {step:g}")
+    if steps_f is not None and not (1 <= steps_f <= MAX_CONTOUR_STEPS and steps_f == round(steps_f)):
+        raise ModelError(f"custom numeric 'contour_steps' must be a whole number in [1, {MAX_CONTOUR_STEPS}], "
+                         f"it is {steps_f:g}")
+    steps = DEFAULT_STEPS if steps_f is None else int(steps_f)
+    if not (0 < abs(step) <= math.pi):
+        raise ModelError(f"custom numeric 'contour_step' must be a non-zero angle of at most π rad, it is {step:g}")
 
     start = centre + radius * np.array([math.cos(alpha0), math.sin(alpha0)])
     off = float(np.linalg.norm(tip - start))

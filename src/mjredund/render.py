@@ -26,6 +26,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from mjredund import kinematics, task
 from mjredund.clearance import MujocoProbe
+from mjredund.cli_support import interrupted_by, one_line
 from mjredund.errors import MjRedundError
 from mjredund.files import write_atomically
 from mjredund.model import Arm
@@ -37,6 +38,12 @@ DEFAULT_TILE = (480, 360)  # (width, height) [px] of one method in the compariso
 CAMERA = "top"
 GL_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri"
 VIDEO_QP = 16  # h264 quantiser: no smearing of the thin links in motion; ~0.5 MB for 6 s at 640×480
+# Size bounds (docs/limits.md). MuJoCo allocates the off-screen buffer (colour and depth, times the
+# MSAA samples) and the shadow map when a renderer starts: at these bounds under 1 GiB together.
+MAX_IMAGE_SIDE = 4096  # [px] offwidth and offheight
+MAX_OFFSAMPLES = 4
+MAX_SHADOWSIZE = 8192  # [px]
+MAX_VIDEO_SECONDS = 600.0  # [s] of motion per video: 18000 frames at 30 fps, ~10 min to render
 
 _CONTOUR_RGBA = np.array([0.05, 0.55, 0.25, 1.0], dtype=np.float32)
 _TRAIL_RGBA = np.array([0.8, 0.1, 0.6, 1.0], dtype=np.float32)
@@ -85,6 +92,25 @@ def _loaded_backend() -> str | None:
         return None
     context = getattr(gl_context, "GLContext", None)
     return context.__module__.rsplit(".", 1)[-1] if context is not None else None
+
+
+def check_model(arm: Arm, duration: float | None = None) -> None:
+    """MjRedundError unless the model's off-screen buffers fit a video of this module's sizes within
+    the bounds above, and (given) a motion of ``duration`` [s] is at most MAX_VIDEO_SECONDS."""
+    glob, quality = arm.model.vis.global_, arm.model.vis.quality
+    gw, gh = int(glob.offwidth), int(glob.offheight)
+    if max(gw, gh) > MAX_IMAGE_SIDE:
+        raise MjRedundError(f"the model's off-screen buffer {gw}x{gh} exceeds {MAX_IMAGE_SIDE} px a side; lower "
+                            f"<visual><global offwidth=... offheight=.../> in {arm.path}")
+    if quality.offsamples > MAX_OFFSAMPLES or quality.shadowsize > MAX_SHADOWSIZE:
+        raise MjRedundError(f"the model asks for offsamples {quality.offsamples} and shadowsize "
+                            f"{quality.shadowsize}; at most {MAX_OFFSAMPLES} and {MAX_SHADOWSIZE} "
+                            f"(<visual><quality .../> in {arm.path})")
+    for size in (DEFAULT_SIZE, DEFAULT_TILE):
+        _check_size(arm, size)
+    if duration is not None and duration > MAX_VIDEO_SECONDS:
+        raise MjRedundError(f"a video of {duration:.4g} s of motion is longer than {MAX_VIDEO_SECONDS:g} s; "
+                            "shorten --step-time or the contour")
 
 
 def gl_error_message(reason: str) -> str:
@@ -411,6 +437,16 @@ def _ffmpeg() -> None:
 
 def _write_video(tmp: Path, frames: Generator[np.ndarray, None, None], fps: float) -> None:
     _ffmpeg()
-    # closing() ends the frame generator, and with it the renderer's GL context, also on failure.
-    with contextlib.closing(frames) as it:
-        mediapy.write_video(tmp, it, fps=fps, qp=VIDEO_QP)
+    try:
+        # closing() ends the frame generator, and with it the renderer's GL context, also on failure.
+        with contextlib.closing(frames) as it:
+            mediapy.write_video(tmp, it, fps=fps, qp=VIDEO_QP)
+    except (KeyboardInterrupt, MjRedundError):
+        raise
+    except Exception as exc:
+        # Ctrl-C also stops ffmpeg, and mediapy reports the dead encoder as a RuntimeError or a broken
+        # pipe chained to the KeyboardInterrupt: it is the interruption, not a failure to write.
+        if interrupted_by(exc):
+            raise KeyboardInterrupt from None
+        raise MjRedundError(f"cannot encode the video: {type(exc).__name__}: {one_line(exc) or 'ffmpeg failed'}") \
+            from None

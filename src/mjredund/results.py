@@ -86,7 +86,7 @@ def run_method(problem: Problem, method: str, params=None, seed: int = 0, simula
     rng = np.random.default_rng(seed) if entry.stochastic else None
     result = entry.solve(problem, params, rng)
     record = reference_record(problem, result, seed if entry.stochastic else None)
-    if not simulate:
+    if not simulate or len(result.q) < 2:  # a method that failed at step 1 left no motion to simulate
         return record, None
     from mjredund import simulate as sim
     from mjredund import verify

@@ -37,6 +37,9 @@ from mjredund.model import Arm
 DEFAULT_STEP_TIME = 0.05  # [s] per reference step: one 120-step circle takes 6 s
 # The name of the reference-path scheme above, recorded with every simulated run.
 INTERPOLATION = "quintic-hermite-catmull-rom"
+# Size bounds (docs/limits.md): a rollout keeps ~0.5 kB per physics step, so at most ~0.5 GiB.
+MAX_STEP_TIME = 10.0  # [s] per reference step
+MAX_PHYSICS_STEPS = 1_000_000  # physics steps of one rollout (~20 s of wall time)
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,8 +77,9 @@ class Rollout:
         return np.minimum(np.round(k * self.step_time / self.timestep).astype(int), len(self.time) - 1)
 
 
-def check_step_time(step_time: float, timestep: float) -> float:
-    """``step_time`` as a float, or ParameterError: it must be finite, > 0 and ≥ the physics timestep."""
+def check_step_time(step_time: float, timestep: float, steps: int | None = None) -> float:
+    """``step_time`` as a float, or ParameterError: finite, ≥ the physics timestep, ≤ MAX_STEP_TIME,
+    and (given the number of reference ``steps``) at most MAX_PHYSICS_STEPS physics steps in all."""
     try:
         value = float(step_time)
     except (TypeError, ValueError):
@@ -85,6 +89,13 @@ def check_step_time(step_time: float, timestep: float) -> float:
     if value < timestep:
         raise ParameterError(
             f"step_time must be at least the model timestep {timestep:g} s, got {step_time!r}")
+    if value > MAX_STEP_TIME:
+        raise ParameterError(f"step_time must be at most {MAX_STEP_TIME:g} s, got {step_time!r}")
+    if steps is not None and steps * value / timestep > MAX_PHYSICS_STEPS:
+        raise ParameterError(
+            f"{steps} steps of {value:g} s at the model timestep {timestep:g} s are "
+            f"{steps * value / timestep:.3g} physics steps, more than {MAX_PHYSICS_STEPS:,}; "
+            f"use a step time of at most {MAX_PHYSICS_STEPS * timestep / steps:.3g} s")
     return value
 
 
@@ -187,8 +198,8 @@ def rollout(arm: Arm, q_refs: np.ndarray, step_time: float = DEFAULT_STEP_TIME) 
     wall_start = time.perf_counter()
     model = arm.model
     h = float(model.opt.timestep)
-    step_time = check_step_time(step_time, h)
     q_refs = check_q_refs(arm, q_refs)
+    step_time = check_step_time(step_time, h, len(q_refs) - 1)
     big_k = len(q_refs) - 1
     n_steps = max(1, round(big_k * step_time / h))
     t = np.arange(n_steps + 1) * h

@@ -186,10 +186,13 @@ def _first_failure(rollout, mode, links, link_contacts, path_pos, path_ang) -> t
     off = (path_pos > PATH_POSITION_TOL) | (path_ang > PATH_ORIENTATION_TOL)
     if np.any(off):
         i = int(np.argmax(off))
-        candidates.append((i, 2, f"tool leaves its reference path at {_where(rollout, i)}: "
-                                 f"{path_pos[i] * 1e3:.3f} mm, {math.degrees(path_ang[i]):.3f}° "
-                                 f"(allowed {PATH_POSITION_TOL * 1e3:g} mm, "
-                                 f"{math.degrees(PATH_ORIENTATION_TOL):g}°)"))
+        # No contact came first (it would be named instead): the servos lag behind a motion too fast
+        # for them at this step time, which is the simulation's limit, not the method's.
+        candidates.append((i, 2, f"the servos could not follow the reference path at a step time of "
+                                 f"{rollout.step_time:g} s: the tool is {path_pos[i] * 1e3:.3f} mm, "
+                                 f"{math.degrees(path_ang[i]):.3f}° off it at {_where(rollout, i)} "
+                                 f"(allowed {PATH_POSITION_TOL * 1e3:g} mm, {math.degrees(PATH_ORIENTATION_TOL):g}°); "
+                                 f"try a longer step time, e.g. {2 * rollout.step_time:g} s"))
     if not candidates:
         return None
     i, _, text = min(candidates)

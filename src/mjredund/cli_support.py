@@ -1,0 +1,283 @@
+"""The command-line contract shared by every tool: exit codes, one-line errors, output checks, MuJoCo's messages.
+
+The contract (docs/limits.md lists the size bounds that go with it):
+
+- exit 0: every method met its requirements; exit 1 (:data:`EXIT_FAILED`): a method ran and broke a
+  requirement, the record says which step and who broke it; exit 2 (:data:`EXIT_BAD_INPUT`): input the
+  program cannot use, one line on stderr, nothing created; exit 130 (:data:`EXIT_INTERRUPTED`):
+  interrupted, one line, finished files intact and unfinished ones absent. Never a traceback.
+
+The API, for a tool's ``main(argv=None) -> int``:
+
+- :func:`run_main` ``(prog, body)``: runs ``body() -> int`` under the contract: MjRedundError (and
+  MemoryError) become ``prog: error: …`` and exit 2, Ctrl-C (also when a library turned it into another
+  exception, as mediapy does) ``prog: interrupted`` and 130, argparse's SystemExit its code, and any
+  other exception, a bug, ``prog: internal error: …`` and exit 2 (``MJREDUND_TRACEBACK=1`` re-raises it).
+  MuJoCo's warnings are routed (:func:`mujoco_warnings`) while ``body`` runs.
+- :func:`check_output_file` / :func:`check_output_dir` ``(path, option)``: refuse, without creating
+  anything, a path that cannot be written: empty, a trailing slash on a file, a folder where a file
+  goes (or a file where a folder goes), a name longer than the file system allows, a parent that is a
+  file, unwritable or read-only, or on a kernel file system (/proc, /sys, /dev). Folders are created
+  only when a file is written into them (:func:`mjredund.files.write_atomically`).
+- :func:`check_distinct` ``([(what, path), ...])``: refuse two outputs of one run that are the same file.
+- :func:`mujoco_warnings`: context manager that collects MuJoCo's warnings in a list instead of
+  letting MuJoCo's default handler append them to ``MUJOCO_LOG.TXT`` in the current folder.
+- :func:`one_line` ``(text)``: an exception's message cut to its first line; :func:`interrupted_by`
+  ``(exc)``: whether ``exc`` came of a Ctrl-C (for code that converts exceptions itself).
+- :func:`heartbeat` ``(label, quiet=False)``: context manager printing ``label… N s`` every 10 s,
+  for work that may take longer than that.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import stat
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
+
+from mjredund.errors import MjRedundError, ParameterError
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+# Kernel file systems: writable-looking for root, but no place for a result.
+_KERNEL_FS = frozenset({"proc", "sysfs", "devtmpfs", "devpts", "cgroup", "cgroup2", "debugfs", "tracefs",
+                        "securityfs", "configfs", "bpf", "pstore", "efivarfs", "fusectl", "mqueue"})
+_HEARTBEAT = 10.0  # [s] between progress lines of long work
+_MAX_WARNINGS = 100  # MuJoCo warnings kept per run (a diverging simulation repeats one)
+
+
+def one_line(text: object) -> str:
+    """The first non-empty line of ``text`` (an exception's message), at most 300 characters."""
+    first = next((line.strip() for line in str(text).splitlines() if line.strip()), "")
+    return first if len(first) <= 300 else first[:297] + "..."
+
+
+def interrupted_by(exc: BaseException | None) -> bool:
+    """Whether ``exc`` is a KeyboardInterrupt or was raised while handling one (its cause or context)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def run_main(prog: str, body: Callable[[], int]) -> int:
+    """``body()``'s exit code under the contract (module docstring); every failure is one stderr line."""
+    interrupted = threading.Event()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        def on_sigint(signum, frame):
+            interrupted.set()
+            raise KeyboardInterrupt
+
+        previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        with mujoco_warnings():
+            return body()
+    except SystemExit as exc:  # argparse: --help (0) or its own one-line error (2)
+        return exc.code if isinstance(exc.code, int) else (EXIT_OK if exc.code is None else EXIT_BAD_INPUT)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except MjRedundError as exc:
+        print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except MemoryError:
+        print(f"{prog}: error: out of memory; docs/limits.md lists the sizes that fit in 2 GiB", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:
+        # mediapy and ffmpeg turn a Ctrl-C into a RuntimeError or a broken pipe: still an interruption.
+        if interrupted.is_set() or interrupted_by(exc):
+            print(f"{prog}: interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        if os.environ.get("MJREDUND_TRACEBACK"):
+            raise
+        print(f"{prog}: internal error: {type(exc).__name__}: {one_line(exc)} (a bug in mjredund; "
+              "MJREDUND_TRACEBACK=1 shows where)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
+# --- output paths -------------------------------------------------------------------------------
+
+
+def _mounts() -> list[tuple[str, str, bool]]:
+    """(mount point, file system type, read-only) of every mount, longest mount point first (Linux)."""
+    try:
+        lines = Path("/proc/self/mountinfo").read_text().splitlines()
+    except OSError:
+        return []
+    out = []
+    for line in lines:
+        left, _, right = line.partition(" - ")
+        fields, tail = left.split(), right.split()
+        if len(fields) < 6 or not tail:
+            continue
+        point = fields[4].encode().decode("unicode_escape")  # \040 for a space
+        out.append((point, tail[0], "ro" in fields[5].split(",")))
+    return sorted(out, key=lambda m: -len(m[0]))
+
+
+def _mount_of(path: Path) -> tuple[str, str, bool] | None:
+    text = str(path)
+    for point, fstype, readonly in _mounts():
+        if text == point or text.startswith(point.rstrip("/") + "/"):
+            return point, fstype, readonly
+    return None
+
+
+def _existing_ancestor(path: Path, option: str, shown: str) -> Path:
+    """The nearest existing ancestor of ``path``, which must be a writable folder."""
+    parent = path.parent
+    while not parent.exists():
+        if parent.is_symlink():
+            raise ParameterError(f"{option}: '{shown}' goes through a broken link '{parent}'")
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ParameterError(f"{option}: cannot write '{shown}': '{parent}' is a file, not a folder")
+    mount = _mount_of(parent.resolve())
+    if mount is not None and mount[1] in _KERNEL_FS:
+        raise ParameterError(f"{option}: cannot write '{shown}': '{mount[0]}' is the kernel's {mount[1]}, "
+                             "not a place for files")
+    if (mount is not None and mount[2]) or not os.access(parent, os.W_OK | os.X_OK):
+        raise ParameterError(f"{option}: cannot write '{shown}': folder '{parent}' is not writable")
+    return parent
+
+
+def _check_names(path: Path, option: str, shown: str, ancestor: Path) -> None:
+    try:
+        name_max = os.pathconf(ancestor, "PC_NAME_MAX")
+        path_max = os.pathconf(ancestor, "PC_PATH_MAX")
+    except (OSError, ValueError):
+        name_max, path_max = 255, 4096
+    for part in path.parts:
+        if len(os.fsencode(part)) > name_max:
+            raise ParameterError(f"{option}: the name '{part[:40]}…' in '{shown[:60]}…' is {len(os.fsencode(part))} "
+                                 f"bytes long; the file system allows {name_max}")
+    if len(os.fsencode(str(path.absolute()))) >= path_max:
+        raise ParameterError(f"{option}: the path '{shown[:60]}…' is longer than the file system allows "
+                             f"({path_max} bytes)")
+
+
+def _common(path: str | os.PathLike, option: str) -> tuple[str, Path]:
+    shown = os.fspath(path)
+    if not isinstance(shown, str) or not shown.strip():
+        raise ParameterError(f"{option} needs a path, it is empty")
+    if "\0" in shown:
+        raise ParameterError(f"{option}: the path contains a NUL character")
+    return shown, Path(shown)
+
+
+def check_output_file(path: str | os.PathLike, option: str) -> Path:
+    """``path`` as a Path, or ParameterError naming ``option``: a file that can be (over)written there.
+
+    Creates nothing. A trailing slash, an existing folder or non-regular file (a device, a pipe) at
+    ``path``, an over-long name and an unwritable or kernel-owned parent are refused.
+    """
+    shown, target = _common(path, option)
+    if shown.endswith(("/", os.sep)) or target.name in ("", ".", ".."):
+        raise ParameterError(f"{option} must name a file, '{shown}' ends in a folder")
+    if target.is_dir():
+        raise ParameterError(f"{option} must name a file, '{shown}' is a folder")
+    ancestor = _existing_ancestor(target, option, shown)
+    _check_names(target, option, shown, ancestor)
+    with contextlib.suppress(OSError):
+        mode = target.stat().st_mode
+        if not stat.S_ISREG(mode):
+            raise ParameterError(f"{option} must name a regular file, '{shown}' is not one")
+        if not os.access(target, os.W_OK):
+            raise ParameterError(f"{option}: cannot write '{shown}': the file is read-only")
+    return target
+
+
+def check_output_dir(path: str | os.PathLike, option: str) -> Path:
+    """``path`` as a Path, or ParameterError naming ``option``: a folder that exists writable or can be made.
+
+    Creates nothing: the folder is made when the first file is written into it.
+    """
+    shown, target = _common(path, option)
+    if target.exists() and not target.is_dir():
+        raise ParameterError(f"{option} must name a folder, '{shown}' is a file")
+    probe = target / "x"  # its parent is the folder itself
+    ancestor = _existing_ancestor(probe, option, shown)
+    _check_names(probe, option, shown, ancestor)
+    return target
+
+
+def check_distinct(outputs: Iterable[tuple[str, str | os.PathLike]]) -> None:
+    """ParameterError if two of the outputs ``(what, path)`` of one run are the same file; the message
+    names the later one first."""
+    seen: dict[str, str] = {}
+    for what, path in outputs:
+        key = os.path.normcase(os.path.abspath(os.fspath(path)))
+        with contextlib.suppress(OSError):
+            key = os.path.realpath(key)
+        if key in seen:
+            raise ParameterError(f"{what} '{os.fspath(path)}' is also {seen[key]}; one would overwrite the other")
+        seen[key] = what
+
+
+# --- MuJoCo's messages and long work ---------------------------------------------------------------
+
+
+_warnings: list[str] = []
+
+
+@contextlib.contextmanager
+def mujoco_warnings() -> Iterator[list[str]]:
+    """Collect MuJoCo's warnings (the list yielded) instead of MUJOCO_LOG.TXT and stderr.
+
+    MuJoCo's errors already reach Python as exceptions (ValueError at compile time, FatalError
+    otherwise) and go through its Python bindings, which write no log. Nested uses share one list.
+    """
+    import mujoco
+
+    previous = mujoco.get_mju_user_warning()
+    outer = previous is _collect
+    if not outer:
+        _warnings.clear()
+        mujoco.set_mju_user_warning(_collect)
+    try:
+        yield _warnings
+    finally:
+        if not outer:
+            mujoco.set_mju_user_warning(previous)
+
+
+def _collect(message: str) -> None:
+    if len(_warnings) < _MAX_WARNINGS:
+        _warnings.append(one_line(message))
+
+
+@contextlib.contextmanager
+def heartbeat(label: str, quiet: bool = False, every: float = _HEARTBEAT) -> Iterator[None]:
+    """Print ``label… N s`` to stderr every ``every`` seconds until the block ends (nothing if quiet)."""
+    if quiet:
+        yield
+        return
+    done = threading.Event()
+    start = time.monotonic()
+
+    def beat() -> None:
+        while not done.wait(every):
+            print(f"{label}… {time.monotonic() - start:.0f} s", file=sys.stderr, flush=True)
+
+    thread = threading.Thread(target=beat, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
+
+
+__all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_OK", "check_distinct", "check_output_dir",
+           "check_output_file", "heartbeat", "interrupted_by", "mujoco_warnings", "one_line", "run_main"]
