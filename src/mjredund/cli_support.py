@@ -152,7 +152,17 @@ def _existing_ancestor(path: Path, option: str, shown: str) -> Path:
     return parent
 
 
-def _check_names(path: Path, option: str, shown: str, ancestor: Path) -> None:
+def _exists(path: Path) -> bool:
+    try:
+        path.stat()
+    except OSError:  # also ENAMETOOLONG, which Path.exists() raises
+        return False
+    return True
+
+
+def _check_names(path: Path, option: str, shown: str) -> None:
+    """Every name in ``path`` within the file system's limits (checked before anything stats the path)."""
+    ancestor = next((p for p in path.absolute().parents if _exists(p)), Path("/"))
     try:
         name_max = os.pathconf(ancestor, "PC_NAME_MAX")
         path_max = os.pathconf(ancestor, "PC_PATH_MAX")
@@ -185,10 +195,10 @@ def check_output_file(path: str | os.PathLike, option: str) -> Path:
     shown, target = _common(path, option)
     if shown.endswith(("/", os.sep)) or target.name in ("", ".", ".."):
         raise ParameterError(f"{option} must name a file, '{shown}' ends in a folder")
+    _check_names(target, option, shown)
     if target.is_dir():
         raise ParameterError(f"{option} must name a file, '{shown}' is a folder")
-    ancestor = _existing_ancestor(target, option, shown)
-    _check_names(target, option, shown, ancestor)
+    _existing_ancestor(target, option, shown)
     with contextlib.suppress(OSError):
         mode = target.stat().st_mode
         if not stat.S_ISREG(mode):
@@ -204,11 +214,11 @@ def check_output_dir(path: str | os.PathLike, option: str) -> Path:
     Creates nothing: the folder is made when the first file is written into it.
     """
     shown, target = _common(path, option)
+    probe = target / "x"  # its parent is the folder itself
+    _check_names(probe, option, shown)
     if target.exists() and not target.is_dir():
         raise ParameterError(f"{option} must name a folder, '{shown}' is a file")
-    probe = target / "x"  # its parent is the folder itself
-    ancestor = _existing_ancestor(probe, option, shown)
-    _check_names(probe, option, shown, ancestor)
+    _existing_ancestor(probe, option, shown)
     return target
 
 

@@ -29,6 +29,9 @@ def run_tool(name: str, argv: list[str] | None = None, prog: str | None = None) 
     prog = prog or f"{name}.py"
     try:
         module = importlib.import_module(TOOLS[name])
+    except KeyboardInterrupt:  # Ctrl-C while numpy, numba and MuJoCo load: still one line
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
     except (AttributeError, ImportError, OSError, RuntimeError) as exc:
         # `import mujoco` itself fails when MUJOCO_GL names a backend it cannot load.
         if os.environ.get("MUJOCO_GL") is None:
