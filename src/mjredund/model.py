@@ -339,7 +339,7 @@ def _read_arm(model: mujoco.MjModel, path: str) -> Arm:
 
     _check_reach(lengths, model.body_pos[body_ids[0]][:2], centre, radius, alpha0, phi0, step, steps)
 
-    return Arm(
+    arm = Arm(
         path=path, model=model, lengths=lengths, base=base_pos[:2].copy(), base_yaw=base_yaw,
         joint_ids=np.array(joint_ids), qpos_adr=np.array(qadr), dof_adr=model.jnt_dofadr[joint_ids].copy(),
         actuator_ids=np.array(act_ids), body_ids=np.array(body_ids), link_geom_ids=np.array(geom_ids),
@@ -348,6 +348,24 @@ def _read_arm(model: mujoco.MjModel, path: str) -> Arm:
         obstacle_geom_id=og, obstacle_centre=centre, obstacle_radius=radius, home=home, joint_ranges=ranges,
         contour_alpha0=alpha0, contour_phi0=phi0, contour_step=step, contour_steps=steps,
     )
+    _check_home_clear(arm)
+    return arm
+
+
+def _check_home_clear(arm: Arm) -> None:
+    """At home no link may touch the obstacle and the tool may dip at most HOME_POSITION_TOL into it:
+    otherwise every method fails at step 1 and the model, not the method, is to blame."""
+    from mjredund.clearance import link_distances  # clearance reads an Arm
+
+    d = link_distances(arm, arm.home)
+    touching = np.flatnonzero(d[:-1] <= 0)
+    if touching.size:
+        i = int(touching[0])
+        raise ModelError(f"keyframe 'home' puts link {i + 1} {-d[i] * 1e3:.2f} mm into the obstacle; "
+                         "the task starts clear of it")
+    if d[-1] < -HOME_POSITION_TOL:
+        raise ModelError(f"keyframe 'home' puts the tool {-d[-1] * 1e3:.2f} mm into the obstacle; at most "
+                         f"{HOME_POSITION_TOL * 1e3:g} mm")
 
 
 def _check_reach(lengths, base, centre, radius, alpha0, phi0, step, steps) -> None:
