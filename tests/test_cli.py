@@ -51,7 +51,8 @@ def test_unusable_outputs_and_options_are_refused_before_any_work(capsys, tmp_pa
     (tmp_path / "taken").write_text("a file, not a folder")
     cases = [
         (["--no-sim", "--json", str(tmp_path)], f"run.py: error: --json must name a file, '{tmp_path}' is a folder"),
-        (["--render", "--out", str(tmp_path / "taken" / "v")], f"run.py: error: --out: cannot write '{tmp_path / 'taken' / 'v'}': '{tmp_path / 'taken'}' is a file"),
+        (["--render", "--out", str(tmp_path / "taken" / "v")],
+         f"run.py: error: --out: cannot write '{tmp_path / 'taken' / 'v'}': '{tmp_path / 'taken'}' is a file"),
         (["--no-sim", "--seed", "-1"], "run.py: error: --seed must be a whole number in [0, 2^63 - 1], it is -1"),
         (["--step-time", "0.001"], "run.py: error: step_time must be at least the model timestep 0.002 s, got 0.001"),
     ]

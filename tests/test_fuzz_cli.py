@@ -50,7 +50,8 @@ def models(draw) -> str:
             xml = xml[:attr_start] + xml[end + 1:]
             continue
         j = draw(st.integers(0, len(numbers) - 1))
-        numbers[j] = draw(st.one_of(VALUES, st.floats(-2.0, 2.0).map(lambda v: f"{float(numbers[j]) * v:g}")))
+        scaled = float(numbers[j]) * draw(st.floats(-2.0, 2.0))  # a plausible neighbour of the stock value
+        numbers[j] = draw(st.one_of(VALUES, st.just(f"{scaled:g}")))
         xml = xml[:start] + " ".join(numbers) + xml[end:]
     return xml
 
