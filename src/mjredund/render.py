@@ -26,7 +26,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from mjredund import kinematics, task
 from mjredund.clearance import MujocoProbe
-from mjredund.cli_support import interrupted_by, one_line
+from mjredund.cli_support import interrupted_by
 from mjredund.errors import MjRedundError
 from mjredund.files import write_atomically
 from mjredund.model import Arm
@@ -441,12 +441,9 @@ def _write_video(tmp: Path, frames: Generator[np.ndarray, None, None], fps: floa
         # closing() ends the frame generator, and with it the renderer's GL context, also on failure.
         with contextlib.closing(frames) as it:
             mediapy.write_video(tmp, it, fps=fps, qp=VIDEO_QP)
-    except (KeyboardInterrupt, MjRedundError):
-        raise
     except Exception as exc:
         # Ctrl-C also stops ffmpeg, and mediapy reports the dead encoder as a RuntimeError or a broken
         # pipe chained to the KeyboardInterrupt: it is the interruption, not a failure to write.
         if interrupted_by(exc):
             raise KeyboardInterrupt from None
-        raise MjRedundError(f"cannot encode the video: {type(exc).__name__}: {one_line(exc) or 'ffmpeg failed'}") \
-            from None
+        raise
