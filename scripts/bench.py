@@ -21,9 +21,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 import numpy as np  # noqa: E402
 
 from mjredund import kinematics, simulate  # noqa: E402
-from mjredund.errors import MjRedundError  # noqa: E402
+from mjredund.cli_support import check_output_file, run_main  # noqa: E402
+from mjredund.errors import MjRedundError, ParameterError  # noqa: E402
+from mjredund.files import write_json  # noqa: E402
 from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
-from mjredund.results import write_json  # noqa: E402
 from mjredund.solvers import METHODS, Problem, get_solver  # noqa: E402
 from mjredund.solvers.ejm import EjmParams  # noqa: E402
 from mjredund.table import markdown_table, text_table, write_readme_block  # noqa: E402
@@ -77,14 +78,14 @@ def main(argv=None) -> int:
     p.add_argument("--json", metavar="PATH")
     p.add_argument("--readme", action="store_true", help="also write the tables into README.md")
     args = p.parse_args(argv)
+    if not 1 <= args.repeats <= 100:
+        raise ParameterError(f"--repeats must be a whole number in [1, 100], it is {args.repeats}")
+    if args.json is not None:
+        check_output_file(args.json, "--json")
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    try:
-        arm = load_arm(args.model)
-        problem = Problem(arm, args.clearance)
-    except MjRedundError as exc:
-        print(f"bench.py: error: {exc}", file=sys.stderr)
-        return 2
+    arm = load_arm(args.model)
+    problem = Problem(arm, args.clearance)
 
     print(f"solving every method {args.repeats}× ({args.clearance} mode)…", file=sys.stderr, flush=True)
     methods, paths = bench_methods(problem, args.repeats, args.seed)
@@ -138,4 +139,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main("bench.py", main))

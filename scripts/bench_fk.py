@@ -9,6 +9,8 @@ import numpy as np
 from bench import best_of  # scripts/ is on the path of a script run from it
 
 from mjredund import kinematics
+from mjredund.cli_support import run_main
+from mjredund.errors import ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 
 
@@ -18,6 +20,9 @@ def main(argv=None) -> int:
     p.add_argument("--count", type=int, default=10_000)
     p.add_argument("--repeats", type=int, default=50)
     args = p.parse_args(argv)
+    if not (1 <= args.count <= 1_000_000 and 1 <= args.repeats <= 1000):
+        raise ParameterError(f"--count must be in [1, 1000000] and --repeats in [1, 1000], they are {args.count} "
+                             f"and {args.repeats}")
     arm = load_arm(args.model)
     q = np.random.default_rng(0).uniform(-np.pi, np.pi, (args.count, arm.n))
     pose = best_of(lambda: kinematics.tool_pose(arm, q), args.repeats)
@@ -40,4 +45,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main("bench_fk.py", main))

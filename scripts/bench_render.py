@@ -16,7 +16,8 @@ import numpy as np
 from PIL import Image
 
 from mjredund import render, simulate
-from mjredund.errors import MjRedundError
+from mjredund.cli_support import check_output_dir, run_main
+from mjredund.errors import ParameterError
 from mjredund.model import load_arm
 from mjredund.solvers import get_solver
 from mjredund.task import Problem
@@ -28,13 +29,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=120, help="frames per timing loop")
     parser.add_argument("--out", type=Path, default=Path("/tmp/mjredund-bench"))
     args = parser.parse_args(argv)
+    if not 1 <= args.frames <= 10_000:
+        raise ParameterError(f"--frames must be a whole number in [1, 10000], it is {args.frames}")
+    check_output_dir(args.out, "--out")
     import mujoco  # after mjredund, which chooses MUJOCO_GL before MuJoCo reads it
 
-    try:
-        render.check_gl()
-    except MjRedundError as exc:
-        print(exc, file=sys.stderr)
-        return 2
+    render.check_gl()
 
     arm = load_arm()
     result = get_solver(args.method)(Problem(arm))
@@ -57,7 +57,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bare renderer  {size[0]}x{size[1]}: {bare:6.1f} frames/s")
     print(f"complete frame {size[0]}x{size[1]}: {full:6.1f} frames/s (markers + overlay; goal ≥ 60)")
 
-    args.out.mkdir(parents=True, exist_ok=True)
     video = args.out / f"{args.method}.mp4"
     start = time.perf_counter()
     render.render_rollout(arm, roll, video, label=args.method)
@@ -72,4 +71,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main("bench_render.py", main))

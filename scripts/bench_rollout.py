@@ -13,6 +13,8 @@ import numpy as np
 
 from mjredund import simulate, task
 from mjredund.clearance import MujocoProbe
+from mjredund.cli_support import run_main
+from mjredund.errors import ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.verify import verify_rollout
 
@@ -35,6 +37,8 @@ def main(argv=None) -> int:
     parser.add_argument("--step-time", type=float, default=simulate.DEFAULT_STEP_TIME)
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args(argv)
+    if not 1 <= args.repeat <= 100:
+        raise ParameterError(f"--repeat must be a whole number in [1, 100], it is {args.repeat}")
 
     arm = load_arm(args.model)
     q, source = joint_path(arm, args.method)
@@ -84,4 +88,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main("bench_rollout.py", main))

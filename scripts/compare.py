@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjredund.errors import MjRedundError
+from mjredund.cli_support import check_output_file, run_main
 from mjredund.files import write_json
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.results import run_method
@@ -66,11 +66,9 @@ def main(argv=None) -> int:
     p.add_argument("--json", metavar="PATH", help="also write every record as JSON")
     p.add_argument("--no-readme", action="store_true", help="print only; leave README.md alone")
     args = p.parse_args(argv)
-    try:
-        records = run(args.model, CLEARANCE_MODES, list(METHODS), args.seed)
-    except MjRedundError as exc:
-        print(f"compare.py: error: {exc}", file=sys.stderr)
-        return 2
+    if args.json is not None:
+        check_output_file(args.json, "--json")
+    records = run(args.model, CLEARANCE_MODES, list(METHODS), args.seed)
     table = rows(records)
     print(text_table(HEADERS, table))
     if args.json:
@@ -82,4 +80,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_main("compare.py", main))

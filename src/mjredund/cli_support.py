@@ -80,8 +80,11 @@ def run_main(prog: str, body: Callable[[], int]) -> int:
     try:
         with mujoco_warnings():
             return body()
-    except SystemExit as exc:  # argparse: --help (0) or its own one-line error (2)
-        return exc.code if isinstance(exc.code, int) else (EXIT_OK if exc.code is None else EXIT_BAD_INPUT)
+    except SystemExit as exc:  # argparse: --help (0) or its own one-line error (2); a message: as Python does
+        if exc.code is None or isinstance(exc.code, int):
+            return exc.code or EXIT_OK
+        print(one_line(exc.code), file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
