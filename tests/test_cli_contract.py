@@ -280,6 +280,13 @@ def test_sizes_above_their_bound_are_refused(capsys, scratch, argv, edit, messag
     assert_refused(capsys, scratch, [*method, *argv, "--model", model(scratch, xml)], "run.py: error: " + message)
 
 
+def test_a_model_asking_for_too_much_memory_is_refused(capsys, scratch):
+    xml = edited("<visual>", '<size memory="1G"/>\n  <visual>')
+    assert_refused(capsys, scratch, ["--method", "gpm-rpf", "--model", model(scratch, xml)],
+                   re.escape("run.py: error: the model asks for 1024 MiB per simulation state (<size memory=... "
+                             "nuserdata=...>); at most 64 MiB"))
+
+
 def test_the_image_bounds_are_refused_before_solving(capsys, scratch, gl):
     xml = edited('<global offwidth="1920" offheight="1080"/>', '<global offwidth="100000" offheight="1080"/>')
     assert_refused(capsys, scratch, ["--method", "gpm-rpf", "--model", model(scratch, xml), "--render", "--out", "v"],
@@ -294,8 +301,8 @@ def test_every_bound_is_in_docs_limits():
     text = (ROOT / "docs" / "limits.md").read_text()
     from mjredund import model, simulate
 
-    for value in (model.MAX_CONTOUR_STEPS, simulate.MAX_PHYSICS_STEPS, render.MAX_IMAGE_SIDE, render.MAX_OFFSAMPLES,
-                  render.MAX_SHADOWSIZE):
+    for value in (model.MAX_CONTOUR_STEPS, model.MAX_JOINTS, model.MAX_DATA_MEMORY // 2**20, simulate.MAX_PHYSICS_STEPS,
+                  render.MAX_IMAGE_SIDE, render.MAX_OFFSAMPLES, render.MAX_SHADOWSIZE):
         assert f"{value:,}" in text or str(value) in text, value
     for method in solvers.METHODS.values():
         for name, spec in specs(method.params).items():

@@ -22,6 +22,8 @@ MIN_OBSTACLE_HALF_HEIGHT = 0.1  # [m]  keeps MuJoCo's penetration normals in the
 MAX_CONTOUR_STEPS = 3600  # references of the contour task: one turn at 0.1°, ten at 1°
 MAX_JOINTS = 32  # hinge joints of the chain
 MAX_COORDINATE = 1e3  # [m] |position| and size of every element; beyond it the 1 mm tolerance drowns in rounding
+# Bytes of every MjData (<size memory=...>, the default is ~13 MB here); a run makes about ten of them.
+MAX_DATA_MEMORY = 64 * 2**20
 _PLANAR_TOL = 1e-9
 
 
@@ -157,6 +159,14 @@ def _name(model: mujoco.MjModel, obj: mujoco.mjtObj, idx: int) -> str:
     return mujoco.mj_id2name(model, obj, idx) or f"#{idx}"
 
 
+def _check_sizes(model: mujoco.MjModel) -> None:
+    """Memory that each MjData would take, within MAX_DATA_MEMORY."""
+    data_bytes = int(model.narena) + 8 * int(model.nuserdata)
+    if data_bytes > MAX_DATA_MEMORY:
+        raise ModelError(f"the model asks for {data_bytes / 2**20:.0f} MiB per simulation state (<size memory=... "
+                         f"nuserdata=...>); at most {MAX_DATA_MEMORY // 2**20} MiB")
+
+
 def _check_numbers(model: mujoco.MjModel) -> None:
     """Every number that the arm, the simulation and the renderer read must be finite, and every
     position and size at most MAX_COORDINATE: a NaN would otherwise surface far away, as a NaN pose error."""
@@ -188,6 +198,7 @@ def _check_numbers(model: mujoco.MjModel) -> None:
 
 
 def _read_arm(model: mujoco.MjModel, path: str) -> Arm:
+    _check_sizes(model)
     _check_numbers(model)
     n = _read_chain(model)
     obj = mujoco.mjtObj
