@@ -180,6 +180,8 @@ def test_other_boolean_words_are_refused(capsys, scratch, text):
     (["--no-sim", "--json", "D/newdir/"], "run.py: error: --json must name a file, 'D/newdir/' ends in a folder"),
     (["--render", "--out", "D", "--json", "D/gpm-rpf.mp4"],
      "run.py: error: --json 'D/gpm-rpf.mp4' is also the video that --render writes; one would overwrite the other"),
+    (["--no-sim", "--model", "m.xml", "--json", "m.xml"],
+     "run.py: error: --json 'm.xml' is also the model (--model); one would overwrite the other"),
     (["--render", "--out", ".", "--json", "gpm-rpf.png"],
      "run.py: error: --json 'gpm-rpf.png' is also the figure that --render writes; one would overwrite the other"),
 ])

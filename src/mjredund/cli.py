@@ -131,7 +131,7 @@ def _check_options(args: argparse.Namespace) -> tuple[list[str], Any]:
 def _check_outputs(args: argparse.Namespace, methods: list[str]) -> None:
     """Refuse, before any work and without creating anything, outputs that cannot be written or that
     would overwrite one another."""
-    outputs: list[tuple[str, Path]] = []
+    outputs: list[tuple[str, Path]] = [("the model (--model)", Path(args.model))]
     if args.render:
         out = check_output_dir(args.out, "--out")
         for name in methods + (["compare"] if len(methods) > 1 else []):
