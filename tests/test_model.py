@@ -71,6 +71,30 @@ REFUSALS = [
      "(0.0300, 0.2000); at most 2 mm"),
     ('data="15.707963267948966"', 'data="15.8"',
      "keyframe 'home' puts the tool at 178.97°, 6.30° from contour_phi0; at most 2°"),
+    # Every number is finite and every place within 1 km, whatever reads it.
+    ('<body name="link2" pos="0.12 0 0">', '<body name="link2" pos="nan 0 0">',
+     "body 'link2' has a non-finite pos ([nan, 0.0, 0.0]); every number in the model must be finite"),
+    ('<body name="link2" pos="0.12 0 0">', '<body name="link2" pos="2000 0 0">',
+     "body 'link2' has pos [2000.0, 0.0, 0.0]; positions and sizes must be within 1000 m"),
+    ('damping="0.01"', 'damping="inf"',
+     "joint 'joint1' has a non-finite damping (inf); every number in the model must be finite"),
+    ('<option timestep="0.002"', '<option timestep="-1"',
+     "option timestep must be a positive number of seconds, it is -1"),
+    ('integrator="implicitfast"/>', 'integrator="implicitfast" gravity="0 0 nan"/>',
+     "option gravity must be finite, it is [0.0, 0.0, nan]"),
+    ('<numeric name="contour_phi0" data="15.707963267948966"/>', '<numeric name="contour_phi0" data="-inf"/>',
+     "custom numeric 'contour_phi0' must be finite, it is -inf"),
+    ('<numeric name="contour_steps" data="120"/>', '<numeric name="contour_steps" data="3601"/>',
+     "custom numeric 'contour_steps' must be a whole number in [1, 3600], it is 3601"),
+    ('data="0.05235987755982989"', 'data="4"',
+     "custom numeric 'contour_step' must be a non-zero angle of at most π rad, it is 4"),
+    ('<visual>', '<size memory="100M"/>\n  <visual>',
+     "the model asks for 100 MiB per simulation state (<size memory=... nuserdata=...>); at most 64 MiB"),
+    # A home pose that already breaks the task: the model is to blame, not the first step of a method.
+    ('pos="0.2 0 0" size="0.03 0.1"', 'pos="0.0791 -0.0009 0" size="0.15 0.1"',
+     "keyframe 'home' puts link 1 102.17 mm into the obstacle; the task starts clear of it"),
+    ('<geom type="capsule" size="0.005" contype="0"', '<geom type="capsule" size="0.01" contype="0"',
+     "keyframe 'home' puts the tool 5.87 mm into the obstacle; at most 2 mm"),
 ]
 
 
