@@ -1,7 +1,8 @@
 """Fuzzing the command line: mutated models and option values never give a traceback or an exit code
 outside the contract, the JSON is strict, and a refusal leaves nothing behind.
 
-MJREDUND_FUZZ_EXAMPLES=N runs N random examples instead of the suite's fixed, derandomised few hundred.
+MJREDUND_FUZZ_EXAMPLES=N runs N random examples instead of the suite's fixed, derandomised few hundred;
+MJREDUND_FUZZ_SIM=1 also simulates the fuzzed models.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from hypothesis import strategies as st
 from mjredund.cli import main
 
 _EXAMPLES = os.environ.get("MJREDUND_FUZZ_EXAMPLES")
+SIMULATE = bool(os.environ.get("MJREDUND_FUZZ_SIM"))  # also simulate the fuzzed models (slower)
 FUZZ = settings(max_examples=int(_EXAMPLES) if _EXAMPLES else 200, derandomize=not _EXAMPLES, deadline=None,
                 database=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -91,7 +93,8 @@ def command_lines(draw) -> list[str]:
 @st.composite
 def tame_command_lines(draw) -> list[str]:
     """Good options (the model is what is fuzzed)."""
-    argv = ["--method", draw(st.sampled_from(["gpm-rpf", "gpm-mxdc", "ejm", "ga"])), "--no-sim", "--quiet"]
+    argv = ["--method", draw(st.sampled_from(["gpm-rpf", "gpm-mxdc", "ejm", "ga"])), "--quiet"]
+    argv += [] if SIMULATE else ["--no-sim"]
     argv += ["--clearance", draw(st.sampled_from(["ccp", "links"]))]
     return argv + draw(st.sampled_from([[], ["--json", "r.json"], ["--json", "d/r.json"]]))
 
