@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -20,7 +21,7 @@ from mjredund.cli_support import check_distinct, check_output_dir, check_output_
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.solvers import METHODS, get_method
-from mjredund.table import text_table
+from mjredund.table import optimum_total, summary_table
 from mjredund.task import CLEARANCE_MODES, Problem
 
 DEFAULT_OUT = Path("videos")
@@ -48,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--render", action="store_true", help="write videos and figures of the executed motion")
     p.add_argument("--out", default=str(DEFAULT_OUT), help="folder for videos and figures (default: videos/)")
     p.add_argument("--json", metavar="PATH", help="write the result record(s) as JSON")
+    p.add_argument("--trajectory", metavar="PATH.npz",
+                   help="write the executed motion at every physics step as .npz (one method; verify.py --executed "
+                        "re-verifies it)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="override a parameter of the method (repeatable), e.g. psi_max=0.2 or iteration=newton; "
                         "the names are the fields of the method's params dataclass")
@@ -95,12 +99,19 @@ def _run(args: argparse.Namespace) -> int:
         records.append(rec)
         if ro is not None:
             rollouts[m] = ro
-    _print_summary(records)
+    print(summary_table(records))
     if args.json is not None:
         from mjredund.files import write_json
 
         path = write_json(args.json, records if args.method == "all" else records[0])
         print(f"wrote {path}")
+    if args.trajectory is not None:
+        if methods[0] in rollouts:
+            from mjredund.trajectory import write_executed
+
+            print(f"wrote {write_executed(args.trajectory, arm, rollouts[methods[0]], problem.clearance)}")
+        else:  # the method failed at step 1: there is no motion to record
+            _progress(args, f"{methods[0]}: no executed motion to write to {args.trajectory}")
     if args.render:
         _render(args, arm, problem, records, rollouts)
     failed = [r for r in records if not r["success"]]
@@ -123,22 +134,28 @@ def _check_options(args: argparse.Namespace) -> tuple[list[str], Any]:
     params = get_method(methods[0]).parse_params(overrides) if overrides else None
     if args.render and args.no_sim:
         raise ParameterError("--render shows the simulated motion; drop --no-sim")
+    if args.trajectory is not None and (args.no_sim or len(methods) > 1):
+        raise ParameterError("--trajectory records the simulated motion of one method; name it with --method "
+                             "and drop --no-sim")
     if not 0 <= args.seed <= MAX_SEED:
         raise ParameterError(f"--seed must be a whole number in [0, 2^63 - 1], it is {args.seed}")
     return methods, params
 
 
-def _check_outputs(args: argparse.Namespace, methods: list[str]) -> None:
+def _check_outputs(args: argparse.Namespace, methods: Sequence[str] = ()) -> None:
     """Refuse, before any work and without creating anything, outputs that cannot be written or that
-    would overwrite one another."""
-    outputs: list[tuple[str, Path]] = [("the model (--model)", Path(args.model))]
+    would overwrite one another (or the model). verify.py passes only ``json``, ``trajectory`` and ``render``."""
+    model = getattr(args, "model", None)
+    outputs: list[tuple[str, Path]] = [] if model is None else [("the model (--model)", Path(model))]
     if args.render:
         out = check_output_dir(args.out, "--out")
-        for name in methods + (["compare"] if len(methods) > 1 else []):
+        for name in [*methods, *(["compare"] if len(methods) > 1 else [])]:
             outputs += [("the video that --render writes", out / f"{name}.mp4"),
                         ("the figure that --render writes", out / f"{name}.png")]
-    if args.json is not None:
-        outputs.append(("--json", check_output_file(args.json, "--json")))
+    for option in ("--json", "--trajectory"):
+        value = getattr(args, option[2:])
+        if value is not None:
+            outputs.append((option, check_output_file(value, option)))
     check_distinct(outputs)
 
 
@@ -166,46 +183,11 @@ def _solve_one(args: argparse.Namespace, problem: Problem, method: str, params=N
     return record, rollout
 
 
-def _optimum(records: list[dict[str, Any]]) -> float | None:
-    """The optimal method's total joint displacement, when it ran and succeeded."""
-    return next((r["total_joint_displacement"] for r in records if r["method"] == "optimal" and r["success"]),
-                None)
-
-
-def _print_summary(records: list[dict[str, Any]]) -> None:
-    optimum = _optimum(records)
-    headers = ["method", "Σ|Δθ| rad", "pos err mm", "ori err °", "min CCP mm", "min link mm",
-               "ms/step"]
-    if optimum:
-        headers.insert(2, "gap")
-    sim = any("sim" in r for r in records)
-    if sim:
-        headers += ["sim pos mm", "sim ori °", "sim link mm", "contacts", "× realtime"]
-    headers.append("ok")
-    rows = []
-    for r in records:
-        row: list[Any] = [r["method"], round(r["total_joint_displacement"], 3),
-                          round(r["max_position_error"] * 1e3, 4),
-                          round(np.degrees(r["max_orientation_error"]), 4),
-                          round(r["min_ccp_clearance"] * 1e3, 2), round(r["min_link_clearance"] * 1e3, 2),
-                          round(float(np.median(r["step_times"])) * 1e3, 3) if r["step_times"] else None]
-        if optimum:
-            row.insert(2, round(r["total_joint_displacement"] / optimum, 3))
-        if sim:
-            s = r.get("sim")
-            row += ([round(s["max_position_error"] * 1e3, 3), round(np.degrees(s["max_orientation_error"]), 3),
-                     round(s["min_link_clearance"] * 1e3, 2), s["contacts"], round(s["realtime_factor"], 1)]
-                    if s else [None] * 5)
-        row.append(bool(r["success"]))
-        rows.append(row)
-    print(text_table(headers, rows))
-
-
 def _render(args, arm, problem: Problem, records, rollouts) -> None:
     from mjredund import figures, render
 
     out = Path(args.out)  # made when the first file is written
-    optimum = _optimum(records)
+    optimum = optimum_total(records)
     captions = {}
     for r in records:
         m = r["method"]
