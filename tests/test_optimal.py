@@ -382,3 +382,11 @@ def test_an_unreachable_joint_range_is_reported_and_a_relaxed_search_agrees():
     assert problem.first_violation(result.q, partial=True) is None
     assert _relaxed_dead_end(problem) == k
     assert _relaxed_dead_end(Problem(_ranged(SEED_XML, 1, 0.2, 3.0), "ccp")) is None  # the search can pass
+
+
+def test_a_programme_too_large_for_memory_is_refused_before_it_starts():
+    xml = SEED_XML.replace('name="contour_steps" data="120"', 'name="contour_steps" data="300"')
+    assert xml != SEED_XML
+    problem = Problem(load_arm_from_string(xml, "long"), "ccp")
+    with pytest.raises(MjRedundError, match="^the optimum's programme would hold 13,824,000 states"):
+        optimal.plan(problem, optimal.OptimalParams(grid=720, subslots=64))

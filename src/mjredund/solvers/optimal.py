@@ -38,6 +38,8 @@ from mjredund.params import Params, flag, integer, number
 from mjredund.solvers.base import Result
 from mjredund.task import LINK_TOUCH_MARGIN, MAX_JOINT_STEP, TOOL_CLEARANCE, Problem
 
+# The programme keeps ~150 bytes per (step, θ1 node, off-grid slot), measured: this bounds it near 2 GiB.
+MAX_PROGRAMME_CELLS = 12_000_000
 _TUBE_SHRINK = 4.0  # each refinement level divides the θ1 spacing by this (8: 15 % faster, but on rough
 # landscapes it settles in worse local optima, e.g. 0.04 rad above 4 on a generated task)
 _MIN_GAIN = 1e-9  # [rad] a pass that gains less ends its level
@@ -238,6 +240,10 @@ def plan(problem: Problem, params: OptimalParams | None = None) -> Plan:
     """The least-displacement path from θ0 through every reference, with its cost and refinement."""
     params = OptimalParams() if params is None else params
     selfmotion.check_one_redundancy(problem.arm)
+    cells = problem.steps * params.grid * params.subslots
+    if cells > MAX_PROGRAMME_CELLS:
+        raise ParameterError(f"the optimum's programme would hold {cells:,} states (contour steps × grid × "
+                             f"subslots), at most {MAX_PROGRAMME_CELLS:,} (about 2 GiB): lower `grid` or `subslots`")
     task = _Task.of(problem)
     theta1, elbow, grid_cost, failed = _grid_programme(problem, task, params)
     path = _path(problem, theta1, elbow)
