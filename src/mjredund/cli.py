@@ -1,20 +1,23 @@
 """Solve the contour task with one method or all, simulate it in MuJoCo, verify, render.
 
-Exit status: 0 when every method met its requirements, 1 when a method ran but broke one (the
-message names the step and the requirement), 2 for bad input.
+Exit status: 0 when every method met its requirements; 1 when a method ran but broke one (the
+message names the step, the requirement and who broke it, the method or the simulation); 2 for
+input that cannot be used (one line, nothing written); 130 when interrupted. docs/limits.md lists
+the size bounds.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
 
+from mjredund.cli_support import check_distinct, check_output_dir, check_output_file, heartbeat, run_main
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.solvers import METHODS, get_method
@@ -22,6 +25,7 @@ from mjredund.table import optimum_total, summary_table
 from mjredund.task import CLEARANCE_MODES, Problem
 
 DEFAULT_OUT = Path("videos")
+MAX_SEED = 2**63 - 1  # a seed fits a signed 64-bit integer (the results database stores it)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -56,9 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from mjredund.commands import guarded
-
-    return guarded("run.py", _run, build_parser().parse_args(argv))
+    return run_main("run.py", lambda: _run(build_parser().parse_args(argv)))
 
 
 def _progress(args: argparse.Namespace, text: str) -> None:
@@ -67,32 +69,20 @@ def _progress(args: argparse.Namespace, text: str) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    methods = list(METHODS) if args.method == "all" else [args.method]
-    for m in methods:
-        get_method(m)
-    if not np.isfinite(args.step_time) or args.step_time <= 0:
-        raise ParameterError(f"--step-time must be a positive number of seconds, it is {args.step_time:g}")
-    overrides = _parse_params(args.param)
-    if overrides and len(methods) > 1:
-        raise ParameterError("--param applies to one method; name it with --method")
-    params = get_method(methods[0]).parse_params(overrides) if overrides else None
-    if args.render and args.no_sim:
-        raise ParameterError("--render shows the simulated motion; drop --no-sim")
-    if args.trajectory and (args.no_sim or len(methods) > 1):
-        raise ParameterError("--trajectory records the simulated motion of one method; name it with --method "
-                             "and drop --no-sim")
-    if args.seed < 0:
-        raise ParameterError(f"--seed must be a whole number ≥ 0, it is {args.seed}")
+    methods, params = _check_options(args)
+    _check_outputs(args, methods)
     if args.render:
         from mjredund import render
 
         render.check_gl()
-    _check_outputs(args)
     arm = load_arm(args.model)
+    steps = arm.contour_steps
     if not args.no_sim:
         from mjredund.simulate import check_step_time
 
-        check_step_time(args.step_time, arm.model.opt.timestep)
+        check_step_time(args.step_time, arm.model.opt.timestep, steps)
+    if args.render:
+        render.check_model(arm, duration=steps * args.step_time)
     problem = Problem(arm, args.clearance)
     if args.method == "all":
         from mjredund.selfmotion import check_one_redundancy
@@ -110,15 +100,18 @@ def _run(args: argparse.Namespace) -> int:
         if ro is not None:
             rollouts[m] = ro
     print(summary_table(records))
-    if args.json:
+    if args.json is not None:
         from mjredund.files import write_json
 
         path = write_json(args.json, records if args.method == "all" else records[0])
         print(f"wrote {path}")
-    if args.trajectory:
-        from mjredund.trajectory import write_executed
+    if args.trajectory is not None:
+        if methods[0] in rollouts:
+            from mjredund.trajectory import write_executed
 
-        print(f"wrote {write_executed(args.trajectory, arm, rollouts[methods[0]], problem.clearance)}")
+            print(f"wrote {write_executed(args.trajectory, arm, rollouts[methods[0]], problem.clearance)}")
+        else:  # the method failed at step 1: there is no motion to record
+            _progress(args, f"{methods[0]}: no executed motion to write to {args.trajectory}")
     if args.render:
         _render(args, arm, problem, records, rollouts)
     failed = [r for r in records if not r["success"]]
@@ -127,25 +120,43 @@ def _run(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _check_outputs(args: argparse.Namespace) -> None:
-    """Refuse, before any work, output places that cannot be written."""
-    for option, value in (("--json", args.json), ("--trajectory", args.trajectory)):
-        if value:
-            target = Path(value)
-            if target.is_dir():
-                raise ParameterError(f"{option} must name a file, '{value}' is a folder")
-            _check_folder(target.parent, option)
+def _check_options(args: argparse.Namespace) -> tuple[list[str], Any]:
+    """The methods to run and the parameters of the one named, or ParameterError for a bad option."""
+    from mjredund.simulate import MAX_STEP_TIME
+
+    methods = list(METHODS) if args.method == "all" else [get_method(args.method).name]
+    if not (np.isfinite(args.step_time) and 0 < args.step_time <= MAX_STEP_TIME):
+        raise ParameterError(f"--step-time must be a positive number of seconds, at most {MAX_STEP_TIME:g}, "
+                             f"it is {args.step_time:g}")
+    overrides = _parse_params(args.param)
+    if overrides and len(methods) > 1:
+        raise ParameterError("--param applies to one method; name it with --method")
+    params = get_method(methods[0]).parse_params(overrides) if overrides else None
+    if args.render and args.no_sim:
+        raise ParameterError("--render shows the simulated motion; drop --no-sim")
+    if args.trajectory is not None and (args.no_sim or len(methods) > 1):
+        raise ParameterError("--trajectory records the simulated motion of one method; name it with --method "
+                             "and drop --no-sim")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise ParameterError(f"--seed must be a whole number in [0, 2^63 - 1], it is {args.seed}")
+    return methods, params
+
+
+def _check_outputs(args: argparse.Namespace, methods: Sequence[str] = ()) -> None:
+    """Refuse, before any work and without creating anything, outputs that cannot be written or that
+    would overwrite one another (or the model). verify.py passes only ``json``, ``trajectory`` and ``render``."""
+    model = getattr(args, "model", None)
+    outputs: list[tuple[str, Path]] = [] if model is None else [("the model (--model)", Path(model))]
     if args.render:
-        _check_folder(Path(args.out), "--out")
-
-
-def _check_folder(folder: Path, option: str) -> None:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ParameterError(f"{option}: cannot create folder '{folder}': {exc.strerror}") from None
-    if not os.access(folder, os.W_OK):
-        raise ParameterError(f"{option}: folder '{folder}' is not writable")
+        out = check_output_dir(args.out, "--out")
+        for name in [*methods, *(["compare"] if len(methods) > 1 else [])]:
+            outputs += [("the video that --render writes", out / f"{name}.mp4"),
+                        ("the figure that --render writes", out / f"{name}.png")]
+    for option in ("--json", "--trajectory"):
+        value = getattr(args, option[2:])
+        if value is not None:
+            outputs.append((option, check_output_file(value, option)))
+    check_distinct(outputs)
 
 
 def _parse_params(items: list[str]) -> dict[str, str]:
@@ -165,8 +176,9 @@ def _solve_one(args: argparse.Namespace, problem: Problem, method: str, params=N
     verb = "solving and simulating" if not args.no_sim else "solving"
     _progress(args, f"{method}: {verb} {problem.steps} steps ({problem.clearance} mode)…")
     t0 = time.perf_counter()
-    record, rollout = run_method(problem, method, params, seed=args.seed, simulate=not args.no_sim,
-                                 step_time=args.step_time)
+    with heartbeat(f"{method}: still {verb}", quiet=args.quiet):
+        record, rollout = run_method(problem, method, params, seed=args.seed, simulate=not args.no_sim,
+                                     step_time=args.step_time)
     _progress(args, f"{method}: done in {time.perf_counter() - t0:.2f} s: {record['message']}")
     return record, rollout
 
@@ -174,8 +186,7 @@ def _solve_one(args: argparse.Namespace, problem: Problem, method: str, params=N
 def _render(args, arm, problem: Problem, records, rollouts) -> None:
     from mjredund import figures, render
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = Path(args.out)  # made when the first file is written
     optimum = optimum_total(records)
     captions = {}
     for r in records:
@@ -188,13 +199,16 @@ def _render(args, arm, problem: Problem, records, rollouts) -> None:
                        f"min link {r['sim']['min_link_clearance'] * 1e3:.1f} mm, "
                        f"{'ok' if r['success'] else 'FAILED'}")
         _progress(args, f"{m}: rendering video…")
-        video = render.render_rollout(arm, rollouts[m], out / f"{m}.mp4", label=label)
+        with heartbeat(f"{m}: still rendering", quiet=args.quiet):
+            video = render.render_rollout(arm, rollouts[m], out / f"{m}.mp4", label=label)
         print(f"wrote {video}")
         fig = figures.plot_arm_sequence(arm, np.asarray(r["joint_references"]), out / f"{m}.png", title=label)
         print(f"wrote {fig}")
     if len(rollouts) > 1:
         _progress(args, "rendering the side-by-side comparison…")
-        print(f"wrote {render.render_comparison(arm, rollouts, out / 'compare.mp4', captions=captions)}")
+        with heartbeat("still rendering the comparison", quiet=args.quiet):
+            video = render.render_comparison(arm, rollouts, out / "compare.mp4", captions=captions)
+        print(f"wrote {video}")
         q_by = {r["method"]: np.asarray(r["joint_references"]) for r in records if r["method"] in rollouts}
         fig = figures.plot_comparison(arm, q_by, out / "compare.png", clearance_mode=problem.clearance)
         print(f"wrote {fig}")

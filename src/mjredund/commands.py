@@ -19,18 +19,11 @@ TOOLS = {
 
 
 def guarded(prog: str, run: Callable[[Any], int], args: Any) -> int:
-    """``run(args)`` under the project's contract: bad input is one line on stderr and exit 2, an
-    interruption exit 130, never a traceback."""
-    from mjredund.errors import MjRedundError
+    """``run(args)`` under the project's contract (:func:`mjredund.cli_support.run_main`): bad input is
+    one line on stderr and exit 2, an interruption exit 130, never a traceback."""
+    from mjredund.cli_support import run_main
 
-    try:
-        return run(args)
-    except MjRedundError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
+    return run_main(prog, lambda: run(args))
 
 
 def _mujoco_unusable(prog: str, exc: BaseException) -> int:
@@ -47,6 +40,9 @@ def run_tool(name: str, argv: list[str] | None = None, prog: str | None = None) 
     prog = prog or f"{name}.py"
     try:
         module = importlib.import_module(TOOLS[name])
+    except KeyboardInterrupt:  # Ctrl-C while numpy, numba and MuJoCo load: still one line
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
     except (AttributeError, ImportError, OSError, RuntimeError) as exc:
         # `import mujoco` itself fails when MUJOCO_GL names a backend it cannot load.
         if os.environ.get("MUJOCO_GL") is None:
