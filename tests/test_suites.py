@@ -125,6 +125,7 @@ def test_feasible_only_keeps_drawing_and_counts_what_it_threw_away(tmp_path):
     ('count = 2\nobstacle_radius = {normal = [0.03, 0.01]}\n', "uniform = [low, high]"),
     ('count = 2\nlink_length = {uniform = [0.2, 0.1]}\n', "low ≤ high"),
     ('count = -1\n', "'count' must be a whole number ≥ 0"),
+    ('count = 10001\n', "above the 10000 tasks"),
     ('count = 2\n[[family]]\nweight = 0\n', "'weight' must be > 0"),
     ('name = "x"\n', "no tasks"),
     ('models = ["nowhere.xml"]\n', "model file not found"),

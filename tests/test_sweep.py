@@ -292,3 +292,14 @@ def test_a_method_that_reads_the_model_file_runs_in_a_sweep(suite_file, serial_d
     sweep.run_sweep(db, tasks[:1], cases, sweep.InlinePool(), progress=False)
     ((status, error),) = sqlite3.connect(db).execute("SELECT status, error FROM runs").fetchall()
     assert status in ("ok", "failed"), error
+
+
+@pytest.mark.parametrize("extra, says", [
+    (["--seeds", "0-100000"], "more than 100000 seeds"),
+    (["--seeds", f"{2**63}"], "--seeds"),
+])
+def test_sizes_above_their_bounds_are_refused(suite_file, tmp_path, capsys, extra, says):
+    db = tmp_path / "sub" / "runs.sqlite"
+    assert sweep_cli.main(["--tasks", str(suite_file), "--db", str(db), "--quiet", *extra]) == 2
+    assert says in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

@@ -74,7 +74,9 @@ CREATE INDEX IF NOT EXISTS runs_by_task ON runs (task_id);
 
 
 def create(path: str | Path) -> sqlite3.Connection:
-    """Open (creating if needed) a results database at ``path`` in WAL mode, schema in place."""
+    """Open (creating it and its folder if needed) a results database at ``path`` in WAL mode, schema in
+    place."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     con = sqlite3.connect(str(path))
     con.execute("PRAGMA journal_mode=WAL")
     version = con.execute("PRAGMA user_version").fetchone()[0]

@@ -51,6 +51,7 @@ HOME_RULES = ("random", "widest")
 SUITE_KEYS = {"name", "seed", "count", "feasible_only", "models", "contour_steps", "contour_step_deg",
               "family"}
 MIN_JOINTS = 4
+MAX_TASKS = 10_000  # generated tasks of one suite: ~10 kB of MJCF each, kept in memory and in the database
 
 
 @dataclass
@@ -125,6 +126,8 @@ def read_suite(path: str | Path) -> Suite:
         raise MjRedundError(f"{where}: 'models' must be a list of MJCF file paths (relative to the suite file)")
     has_families = "family" in doc or any(k in doc for k in FAMILY_KEYS)
     count = _integer(doc.get("count", 1 if has_families else 0), "count", where, low=0)
+    if count > MAX_TASKS:
+        raise MjRedundError(f"{where}: 'count' = {count} is above the {MAX_TASKS} tasks a suite may generate")
     if count == 0 and not models:
         raise MjRedundError(f"{where}: the suite has no tasks: give 'count' ≥ 1 or 'models'")
     feasible_only = doc.get("feasible_only", False)

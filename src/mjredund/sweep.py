@@ -81,6 +81,10 @@ def plan_cases(tasks: Sequence, methods: Sequence[str], modes: Sequence[str], se
                grids: dict[str, list[dict[str, Any]]]) -> list[Case]:
     """The product of the sweep, tasks outermost; a method that needs four joints (the optimum) is left
     out on other arms, and a deterministic method runs once per task, mode and parameter set."""
+    size = sum(len(modes) * (len(seeds) if is_stochastic(m) else 1) * len(grids.get(m, [{}]))
+               for t in tasks for m in methods if m != "optimal" or t.n_joints == 4)
+    if size > MAX_CASES:
+        raise MjRedundError(f"the sweep has {size} cases, above the {MAX_CASES} one sweep may run; split it")
     cases = []
     for task in tasks:
         for method in methods:
@@ -606,8 +610,13 @@ def summary_rows(db_path, cases: Sequence[Case]) -> tuple[list[str], list[list[A
     return headers, rows
 
 
+MAX_SEED = 2**63 - 1  # a seed fits the database's signed 64-bit INTEGER
+MAX_SEEDS = 100_000  # distinct seeds of one sweep
+MAX_CASES = 1_000_000  # cases of one sweep: ~1 kB each in the driver's memory while it runs
+
+
 def parse_seeds(text: str) -> list[int]:
-    """``"0-9"``, ``"3"``, ``"0,2,5-7"`` → sorted distinct seeds ≥ 0."""
+    """``"0-9"``, ``"3"``, ``"0,2,5-7"`` → sorted distinct seeds in [0, MAX_SEED], at most MAX_SEEDS."""
     seeds: set[int] = set()
     for part in text.split(","):
         part = part.strip()
@@ -617,8 +626,10 @@ def parse_seeds(text: str) -> list[int]:
             b = int(hi) if sep else a
         except ValueError:
             raise MjRedundError(f"--seeds takes whole numbers and ranges like 0-9 or 0,3,5-7, not '{text}'") from None
-        if a < 0 or b < a:
-            raise MjRedundError(f"--seeds: '{part}' is not a range of seeds ≥ 0 (low-high)")
+        if a < 0 or b < a or b > MAX_SEED:
+            raise MjRedundError(f"--seeds: '{part}' is not a range of seeds in [0, {MAX_SEED}] (low-high)")
+        if b - a + 1 + len(seeds) > MAX_SEEDS:
+            raise MjRedundError(f"--seeds: more than {MAX_SEEDS} seeds")
         seeds.update(range(a, b + 1))
     return sorted(seeds)
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -56,9 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from mjredund.commands import guarded
+    from mjredund.cli_support import run_main
 
-    return guarded(PROG, _interruptible, build_parser().parse_args(argv))
+    return run_main(PROG, lambda: _interruptible(build_parser().parse_args(argv)))
 
 
 def _interruptible(args: argparse.Namespace) -> int:
@@ -105,19 +104,11 @@ def parse_grid(items: list[str], methods: list[str]) -> dict[str, list[dict[str,
 def _check_db(path: Path) -> None:
     """Refuse, before anything is created, a database place that cannot work."""
     from mjredund import resultsdb
+    from mjredund.cli_support import check_output_file
 
-    if path.is_dir():
-        raise ParameterError(f"--db must name a file, '{path}' is a folder")
+    check_output_file(path, "--db")
     if path.exists():
         resultsdb.open_existing(path).close()  # another schema or not a database: one line, untouched
-        if not os.access(path, os.W_OK):
-            raise ParameterError(f"--db: '{path}' is not writable")
-        return
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ParameterError(f"--db: folder '{parent}' does not exist")
-    if not os.access(parent, os.W_OK):
-        raise ParameterError(f"--db: folder '{parent}' is not writable")
 
 
 def _run(args: argparse.Namespace) -> int:
