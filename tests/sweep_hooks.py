@@ -22,10 +22,5 @@ def _crash(problem, params=None, rng=None):
     os._exit(3)
 
 
-def _register(name, solve):
-    method = getattr(solvers, "Method", None)
-    solvers.METHODS[name] = solve if method is None else method(name, solve, None, False)
-
-
 for _name, _solve in (("test-raise", _raise), ("test-slow", _slow), ("test-crash", _crash)):
-    _register(_name, _solve)
+    solvers.METHODS[_name] = solvers.Method(_name, _solve, None, paper=False)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from mjredund import cli, resultsdb, suites, sweep, sweep_cli
+from mjredund import cli, resultsdb, solvers, suites, sweep, sweep_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
@@ -33,6 +33,15 @@ SWEEP = ["--methods", "gpm-rpf,ga", "--seeds", "0-1", "--quiet"]
 FIGURES = ["run_key", "task_id", "method", "mode", "seed", "params", "status", "version", "joint_references",
            "error", *(c for c, _ in resultsdb.RUN_FIGURES + resultsdb.SIM_COLUMNS
                       if c not in ("solve_time", "step_time_median", "step_time_p95", "sim_realtime_factor"))]
+
+
+@pytest.fixture(autouse=True)
+def _registry_restored():
+    """The test-only methods that ``--plugin sweep_hooks`` registers in this process leave with the test."""
+    before = dict(solvers.METHODS)
+    yield
+    solvers.METHODS.clear()
+    solvers.METHODS.update(before)
 
 
 def rows(db: Path, where: str = "1") -> list[tuple]:

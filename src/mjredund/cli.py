@@ -13,11 +13,19 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 
-from mjredund.cli_support import check_distinct, check_output_dir, check_output_file, heartbeat, run_main
+from mjredund.cli_support import (
+    OneLineParser,
+    check_distinct,
+    check_output_dir,
+    check_output_file,
+    heartbeat,
+    progress,
+    run_main,
+)
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.solvers import METHODS, get_method
@@ -28,15 +36,10 @@ DEFAULT_OUT = Path("videos")
 MAX_SEED = 2**63 - 1  # a seed fits a signed 64-bit integer (the results database stores it)
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, not the usage block
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
     from mjredund.simulate import DEFAULT_STEP_TIME
 
-    p = _Parser(prog="run.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog="run.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--method", required=True, metavar="M",
                    help=f"one of {', '.join(METHODS)}, or all")
     p.add_argument("--model", default=str(DEFAULT_MODEL), help="MJCF model (default: %(default)s)")
@@ -64,13 +67,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _progress(args: argparse.Namespace, text: str) -> None:
-    if not args.quiet:
-        print(text, file=sys.stderr, flush=True)
+    progress(args.quiet, text)
 
 
 def _run(args: argparse.Namespace) -> int:
     methods, params = _check_options(args)
-    _check_outputs(args, methods)
+    check_outputs(args, methods)
     if args.render:
         from mjredund import render
 
@@ -142,9 +144,10 @@ def _check_options(args: argparse.Namespace) -> tuple[list[str], Any]:
     return methods, params
 
 
-def _check_outputs(args: argparse.Namespace, methods: Sequence[str] = ()) -> None:
+def check_outputs(args: argparse.Namespace, methods: Sequence[str] = ()) -> None:
     """Refuse, before any work and without creating anything, outputs that cannot be written or that
-    would overwrite one another (or the model). verify.py passes only ``json``, ``trajectory`` and ``render``."""
+    would overwrite one another (or the model). ``args`` needs ``json``, ``trajectory`` and ``render``
+    (then ``out``); ``model`` is optional (verify.py uses this too)."""
     model = getattr(args, "model", None)
     outputs: list[tuple[str, Path]] = [] if model is None else [("the model (--model)", Path(model))]
     if args.render:

@@ -25,11 +25,13 @@ The API, for a tool's ``main(argv=None) -> int``:
 - :func:`one_line` ``(text)``: an exception's message cut to its first line; :func:`interrupted_by`
   ``(exc)``: whether ``exc`` came of a Ctrl-C (for code that converts exceptions itself).
 - :func:`heartbeat` ``(label, quiet=False)``: context manager printing ``label… N s`` every 10 s,
-  for work that may take longer than that.
+  for work that may take longer than that; :func:`progress` ``(quiet, text)``: one progress line.
+- :class:`OneLineParser`: an ``argparse.ArgumentParser`` whose errors are one line and exit 2.
 """
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import os
 import signal
@@ -39,6 +41,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from typing import NoReturn
 
 from mjredund.errors import MjRedundError, ParameterError
 
@@ -48,6 +51,19 @@ _KERNEL_FS = frozenset({"proc", "sysfs", "devtmpfs", "devpts", "cgroup", "cgroup
                         "securityfs", "configfs", "bpf", "pstore", "efivarfs", "fusectl", "mqueue"})
 _HEARTBEAT = 10.0  # [s] between progress lines of long work
 _MAX_WARNINGS = 100  # MuJoCo warnings kept per run (a diverging simulation repeats one)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors are one line on stderr and exit 2, not the usage block."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def progress(quiet: bool, text: str) -> None:
+    """One progress line on stderr, unless ``quiet``."""
+    if not quiet:
+        print(text, file=sys.stderr, flush=True)
 
 
 def one_line(text: object) -> str:

@@ -8,22 +8,14 @@ from __future__ import annotations
 import importlib
 import os
 import sys
-from collections.abc import Callable
-from typing import Any
 
 # Tool name -> module with ``main(argv=None) -> int``.
 TOOLS = {
     "run": "mjredund.cli",
     "verify": "mjredund.verify_cli",
+    "sweep": "mjredund.sweep_cli",
+    "report": "mjredund.report_cli",
 }
-
-
-def guarded(prog: str, run: Callable[[Any], int], args: Any) -> int:
-    """``run(args)`` under the project's contract (:func:`mjredund.cli_support.run_main`): bad input is
-    one line on stderr and exit 2, an interruption exit 130, never a traceback."""
-    from mjredund.cli_support import run_main
-
-    return run_main(prog, lambda: run(args))
 
 
 def _mujoco_unusable(prog: str, exc: BaseException) -> int:

@@ -12,18 +12,13 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import NoReturn
 
-from mjredund.errors import MjRedundError, ParameterError
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, not the usage block
-        self.exit(2, f"{self.prog}: error: {message}\n")
+from mjredund.cli_support import OneLineParser, progress, run_main
+from mjredund.errors import ParameterError
 
 
 def build_parser(prog: str = "report.py") -> argparse.ArgumentParser:
-    p = _Parser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("db", metavar="DB", help="results database (SQLite) written by a sweep")
     p.add_argument("--out", default="report", metavar="DIR", help="output folder (default: %(default)s/)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -31,23 +26,14 @@ def build_parser(prog: str = "report.py") -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None, prog: str = "report.py") -> int:
-    args = build_parser(prog).parse_args(argv)
-    try:
-        return _run(args)
-    except MjRedundError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
+    return run_main(prog, lambda: _run(build_parser(prog).parse_args(argv)))
 
 
 def _run(args: argparse.Namespace) -> int:
     from mjredund import report, resultsdb
 
-    def progress(text: str) -> None:
-        if not args.quiet:
-            print(f"report: {text}", file=sys.stderr, flush=True)
+    def say(text: str) -> None:
+        progress(args.quiet, f"report: {text}")
 
     out = Path(args.out)
     _check_out(out)
@@ -57,9 +43,9 @@ def _run(args: argparse.Namespace) -> int:
         data = report.collect(con, source=Path(args.db).name)
     finally:
         con.close()
-    progress(f"aggregated {data.counts['runs']} runs in {time.perf_counter() - t0:.1f} s")
-    page = report.write_report(data, out, progress)  # the folder only now: the database is known good
-    progress(f"done in {time.perf_counter() - t0:.1f} s")
+    say(f"aggregated {data.counts['runs']} runs in {time.perf_counter() - t0:.1f} s")
+    page = report.write_report(data, out, say)  # the folder only now: the database is known good
+    say(f"done in {time.perf_counter() - t0:.1f} s")
     print(f"wrote {page} and {out / 'report.md'}")
     return 0
 

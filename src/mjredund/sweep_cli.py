@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from mjredund.cli import _Parser
+from mjredund.cli_support import OneLineParser
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.task import CLEARANCE_MODES
 
@@ -26,7 +26,7 @@ PROG = "sweep.py"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--tasks", required=True, metavar="T",
                    help="a suite file (.toml), a folder of MJCF models, or one MJCF model")
     p.add_argument("--methods", default="all", metavar="LIST",

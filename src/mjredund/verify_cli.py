@@ -18,8 +18,8 @@ import sys
 import time
 from pathlib import Path
 
-from mjredund.cli import _check_outputs, _Parser, _progress
-from mjredund.commands import guarded
+from mjredund.cli import check_outputs
+from mjredund.cli_support import OneLineParser, progress, run_main
 from mjredund.errors import ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.table import summary_table
@@ -31,7 +31,7 @@ PROG = "verify.py"
 def build_parser() -> argparse.ArgumentParser:
     from mjredund.simulate import DEFAULT_STEP_TIME
 
-    p = _Parser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("path", nargs="?", metavar="TRAJ", help="the joint path: .csv, .npy, .npz or .json")
     p.add_argument("--executed", metavar="PATH.npz", help="re-verify this recorded executed motion instead")
     p.add_argument("--model", default=str(DEFAULT_MODEL), help="MJCF model (default: %(default)s)")
@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return guarded(PROG, _run, build_parser().parse_args(argv))
+    return run_main(PROG, lambda: _run(build_parser().parse_args(argv)))
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -57,7 +57,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ParameterError("give a trajectory file TRAJ or --executed PATH.npz (one of them)")
     if args.executed and (args.step_time is not None or args.trajectory):
         raise ParameterError("--executed re-verifies a recorded motion: --step-time and --trajectory do not apply")
-    _check_outputs(argparse.Namespace(json=args.json, trajectory=args.trajectory, render=False))
+    check_outputs(argparse.Namespace(json=args.json, trajectory=args.trajectory, render=False))
     arm = load_arm(args.model)
     source = args.executed or args.path
     mode = args.clearance or trajectory.recorded_clearance(source) or "ccp"
@@ -65,7 +65,7 @@ def _run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     if args.executed:
         rollout = trajectory.read_executed(source, arm)
-        _progress(args, f"{Path(source).name}: re-verifying {len(rollout.time) - 1} physics steps "
+        progress(args.quiet, f"{Path(source).name}: re-verifying {len(rollout.time) - 1} physics steps "
                         f"({problem.clearance} mode)…")
         record = results.record_path(problem, rollout.q_refs, Path(source).name)
         results.attach_verification(problem, record, rollout)
@@ -73,12 +73,12 @@ def _run(args: argparse.Namespace) -> int:
         q = trajectory.read_path(source, arm)
         step_time = simulate.check_step_time(
             simulate.DEFAULT_STEP_TIME if args.step_time is None else args.step_time, arm.model.opt.timestep)
-        _progress(args, f"{Path(source).name}: verifying {problem.steps} steps and simulating them "
+        progress(args.quiet, f"{Path(source).name}: verifying {problem.steps} steps and simulating them "
                         f"({problem.clearance} mode)…")
         record = results.record_path(problem, q, Path(source).name)
         rollout = results.simulate_record(problem, record, step_time)
     record["source"] = str(source)
-    _progress(args, f"{record['method']}: done in {time.perf_counter() - t0:.2f} s: {record['message']}")
+    progress(args.quiet, f"{record['method']}: done in {time.perf_counter() - t0:.2f} s: {record['message']}")
     print(summary_table([record]))
     if args.json:
         from mjredund.files import write_json
