@@ -3,7 +3,7 @@
 g = Σ 1/d over the guarded distances of the mode (``problem.distances``: CCPs, or links 1..n−1),
 N the null-space basis of eq. 17 (any r = n − m ≥ 1), and f_c = 0 the condition that g is stationary
 along every self-motion. The lower rows of the extended Jacobian J_ext = [J_E; ∂f_c/∂θ] (eq. 16),
-(∂N/∂θ)ᵀ ∂g/∂θ + Nᵀ ∂²g/∂θ², are analytic (linalg: derivative of the adjugate form of eq. 17,
+(∂N/∂θ)ᵀ ∂g/∂θ + Nᵀ ∂²g/∂θ², are analytic (chain_kernels: derivative of the adjugate form of eq. 17,
 Hessians of the guarded distances); the tests check them against differences. Two readings of eq. 19:
 
 ``iteration="transpose"`` (default): eq. 19 as printed. ``δθ = α Ĵ_extᵀ ε̂`` with
@@ -45,10 +45,10 @@ through the two previous configurations (a continuation method, one Newton itera
 Measured: ccp 22.45 rad (over the paper's 19.3), links 1–3 ≥ 26.5 mm; links 21.21 rad, ≥ 26.6 mm;
 3 iterations and ~150 µs per step.
 
-The iterations run on linalg's float path (``extended_system_small``, ``transpose_step_small``); the
-numpy functions here are its tested reference. Where numba is installed, the transpose path runs
-compiled (ejm_kernel: the same floating-point operations in the same order, so the same references
-to the last bit, which matters because the iteration is chaotic).
+Both iterations run compiled, one call per reference (``transpose_reference``, ``newton_reference``),
+on chain_kernels' extended system (``extended_into``) and transpose step (``transpose_step_into``).
+The transpose iteration is chaotic: a 1e-12 rad change of θ0 moves its total by a few tenths of a rad
+(``scripts/ejm_spread.py`` measures the spread; tests/test_ejm.py bounds it).
 """
 
 from __future__ import annotations
@@ -58,21 +58,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from mjredund import chain_kernels as ck
 from mjredund.errors import ParameterError
 from mjredund.solvers.base import Problem, Result, StepOutcome, check_positive, walk
-from mjredund.solvers.linalg import (
-    Chain,
-    evaluate,
-    extended_system_small,
-    forward_small,
-    guards_small,
-    null_basis,
-    null_basis_derivative,
-    pinv_apply_small,
-    pose_jacobian_derivative,
-    solve_small,
-    transpose_step_small,
-)
 
 ITERATIONS = ("transpose", "newton")
 
@@ -113,231 +101,186 @@ class EjmParams:
         check_positive("max_reference_move", self.max_reference_move, " [rad]")
 
 
-def objective_terms(chain: Chain, q: np.ndarray, hessian: bool = False):
-    """Terms at ``q`` with ∂g/∂θ ``(n,)`` [1/(m·rad)] and, if asked, ∂²g/∂θ² ``(n, n)``, g = Σ 1/d."""
-    t = evaluate(chain, q, hessian)
-    inv2 = 1.0 / t.d**2
-    dg = -inv2 @ t.grad
-    if not hessian:
-        return t, dg, None
-    # ∂²(1/d) = 2 ∇d ∇dᵀ / d³ − ∇²d / d².
-    H = (t.grad.T * (2.0 * inv2 / t.d)) @ t.grad - np.tensordot(inv2, t.hess, axes=1)
-    return t, dg, H
-
-
-def objective_gradient(problem: Problem, q: np.ndarray) -> np.ndarray:
-    """∂g/∂θ of g = Σ 1/d, ``(n,)`` [1/(m·rad)]."""
-    return objective_terms(Chain.of(problem), q)[1]
-
-
-def constraint(problem: Problem, q: np.ndarray) -> np.ndarray:
-    """f_c = Nᵀ ∂g/∂θ, ``(r,)``: zero where g is stationary along the self-motion."""
-    t, dg, _ = objective_terms(Chain.of(problem), q)
-    return null_basis(t.J).T @ dg
-
-
-def _extended(chain: Chain, q: np.ndarray):
-    """Terms, N ``(n, r)``, f_c ``(r,)`` and J_ext ``(n, n)`` = [J_E; ∂f_c/∂θ] (eq. 16), analytic."""
-    t, dg, H = objective_terms(chain, q, hessian=True)
-    N = null_basis(t.J)
-    dN = null_basis_derivative(t.J, pose_jacobian_derivative(t.joints))  # (k, n, r)
-    m = len(t.J)
-    Jx = np.empty((chain.n, chain.n))
-    Jx[:m] = t.J
-    # ∂(Nᵀ ∇g)/∂θ_k = (∂N/∂θ_k)ᵀ ∇g + Nᵀ ∇²g e_k.
-    Jx[m:] = (dN.transpose(2, 0, 1) @ dg) + N.T @ H
-    return t, N, N.T @ dg, Jx
-
-
-def extended_jacobian(problem: Problem, q: np.ndarray) -> np.ndarray:
-    """``[J_E; ∂f_c/∂θ]``, ``(n, n)`` (eq. 16)."""
-    return _extended(Chain.of(problem), q)[3]
+# Status of a compiled reference: done, a guard at or inside the obstacle, ε_d missed (transpose).
+DONE, INSIDE, MISSED = 0, 1, 2
+_INSIDE_FAILURE = "a guarded distance is ≤ 0: g = Σ 1/d is undefined"
 
 
 def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result:
     """EJM (paper §3.2). ``rng`` is unused: the method is deterministic."""
     params = EjmParams() if params is None else params
-    chain = Chain.of(problem)
+    chain = ck.chain_of(problem)
     refs = problem.references
-    tolerance = problem.tolerance.tolist()
+    tolerance = np.asarray(problem.tolerance, dtype=float)
+    home = problem.arm.home.astype(float)
     # The configuration reached before q_prev, when that step converged on f_c = 0: the secant
     # through the two predicts the next one (a continuation method; one Newton iteration fewer).
-    before: list | None = None
+    before = home.copy()
+    has_before = False
 
-    kernel = _compiled_transpose() if params.iteration == "transpose" else None
-    if kernel is not None:
-        arrays = kernel.chain_arrays(chain)
-        tolerance_array = np.array(tolerance)
-        settings = (params.transpose_iterations, params.max_reference_move, params.tol, params.max_iterations)
-        # The first call compiles the kernel (~10 s) or loads it from numba's cache (~0.4 s): not in a step's time.
-        kernel.transpose_correct(*arrays, refs[0], problem.arm.home.astype(float), tolerance_array, *settings)
+    if params.iteration == "transpose":
+        settings = (tolerance, params.transpose_iterations, params.max_reference_move, params.tol,
+                    params.max_iterations)
+        # The first call loads the kernel from numba's cache (or compiles it): not in a step's time.
+        transpose_reference(chain, refs[1], home, *settings)
 
-    def step(k: int, q_prev: np.ndarray) -> StepOutcome:
-        nonlocal before
-        if kernel is not None:
-            q, it, status, full_its = kernel.transpose_correct(*arrays, refs[k], q_prev, tolerance_array, *settings)
-            return StepOutcome(q, it, _transpose_failure(status, it, full_its))
-        prev = q_prev.tolist()
-        if params.iteration == "transpose":  # numba is not installed
-            q, it, failure = _transpose_correct(chain, refs[k].tolist(), prev, tolerance, params)
-            return StepOutcome(np.array(q), it, failure)
-        q, it, converged, failure = _correct(chain, refs[k].tolist(), prev, _predict(chain, prev, before, params),
-                                             params)
-        before = prev if converged else None
-        return StepOutcome(np.array(q), it, failure)
+        def step(k: int, q_prev: np.ndarray) -> StepOutcome:
+            q, it, status, full_its = transpose_reference(chain, refs[k], q_prev, *settings)
+            if status == INSIDE:
+                return StepOutcome(q, it, _INSIDE_FAILURE)
+            if status == MISSED:
+                return StepOutcome(q, it, f"the transpose iteration missed ε_d after {full_its} iterations "
+                                          f"with f_c and {it - full_its} without")
+            return StepOutcome(q, it)
+    else:
+        settings = (params.tol, params.step_tol, params.max_iterations, params.max_iteration_step,
+                    params.max_reference_move)
+        newton_reference(chain, refs[1], home, before, False, *settings)
+
+        def step(k: int, q_prev: np.ndarray) -> StepOutcome:
+            nonlocal has_before
+            q, it, status, converged = newton_reference(chain, refs[k], q_prev, before, has_before, *settings)
+            if converged:
+                before[:] = q_prev
+            has_before = converged
+            return StepOutcome(q, it, _INSIDE_FAILURE if status == INSIDE else None)
 
     return walk(problem, "ejm", asdict(params), step)
 
 
-def _predict(chain: Chain, prev: list, before: list | None, params: EjmParams) -> list:
-    if before is None:
-        return prev
-    move = [a - b for a, b in zip(prev, before, strict=True)]
-    alpha = _reach([0.0] * len(prev), move, params.max_reference_move)
-    guess = [a + alpha * m for a, m in zip(prev, move, strict=True)]
-    xs, ys, us, _, _ = forward_small(chain, guess)
-    return guess if min(guards_small(chain, xs, ys, us)[0]) > 0 else prev
+@ck.compiled
+def _finish_pose(chain, ref, q, tol, max_iterations, w):
+    """Pose corrections only (J⁺, minimum norm, no self-motion) until within ``tol``, in place;
+    returns the corrections made."""
+    for extra in range(max_iterations):
+        ck.forward_into(chain, q, w)
+        ck.pose_error_into(w.pose, ref, w.err)
+        if max(abs(w.err[0]), abs(w.err[1]), abs(w.err[2])) <= tol:
+            return extra
+        ck.pinv_apply_into(w.J, w.err, 0.0, w.dq)
+        q -= w.dq
+    return max_iterations
 
 
-def _pose_error(pose: list, ref: list) -> list:
-    """``x − x_d`` with the angle wrapped (task.pose_error in floats)."""
-    return [pose[0] - ref[0], pose[1] - ref[1], (pose[2] - ref[2] + math.pi) % (2 * math.pi) - math.pi]
+@ck.compiled
+def transpose_reference(chain, ref, prev, tolerance, transpose_iterations, max_reference_move, tol,
+                        max_iterations):
+    """Eq. 19 for reference ``ref`` ``(3,)`` from ``prev`` ``(n,)`` [rad]: (q ``(n,)``, iterations, status,
+    iterations with the f_c row).
 
-
-def _correct(chain: Chain, ref: list, prev: list, q: list, params: EjmParams):
-    """Newton iterations from ``q`` for reference ``ref``: (q, iterations, converged, failure)."""
-    for it in range(1, params.max_iterations + 1):
-        pose, J, d, N, fc, Jx = extended_system_small(chain, q)
-        if min(d) <= 0:
-            return q, it, False, "a guarded distance is ≤ 0: g = Σ 1/d is undefined"
-        err = _pose_error(pose, ref)
-        dq = _newton_or_descent(J, N, Jx, err, fc)
-        size = max(abs(v) for v in dq)
-        if size > params.max_iteration_step:
-            dq = [v * (params.max_iteration_step / size) for v in dq]
-        reach = _reach([a - b for a, b in zip(q, prev, strict=True)], dq, params.max_reference_move)
-        if reach < 1.0:
-            # The motion budget of this reference is spent: go to its edge, land on the pose
-            # without self-motion, and pursue f_c = 0 again at the next reference.
-            q = [a + reach * v for a, v in zip(q, dq, strict=True)]
-            q, extra = _finish_pose(chain, ref, q, params)
-            return q, it + extra, False, None
-        q = [a + v for a, v in zip(q, dq, strict=True)]
-        # Newton converges quadratically: after a step ≤ step_tol the iterate is ~step_tol² from
-        # f_c = 0 (in rad); the pose is checked as it is.
-        if size <= params.step_tol:
-            err = _pose_error(forward_small(chain, q)[3], ref)
-            if max(abs(v) for v in err) <= params.tol:
-                return q, it, True, None
-    return q, params.max_iterations, False, None
-
-
-def _compiled_transpose():
-    """The numba kernel of :func:`_transpose_correct` (module ejm_kernel, same results to the last bit),
-    or None where numba is not installed: then the Python path runs, ~10× slower."""
-    try:
-        from mjredund.solvers import ejm_kernel
-    except ImportError:
-        return None
-    return ejm_kernel
-
-
-def _transpose_failure(status: int, it: int, full_its: int) -> str | None:
-    """The failure message of ejm_kernel's status code (0: none), as :func:`_transpose_correct` words it."""
-    if status == 1:
-        return _DISTANCE_FAILURE
-    if status == 2:
-        return _missed_failure(full_its, it - full_its)
-    return None
-
-
-_DISTANCE_FAILURE = "a guarded distance is ≤ 0: g = Σ 1/d is undefined"
-
-
-def _missed_failure(full_its: int, pose_its: int) -> str:
-    return f"the transpose iteration missed ε_d after {full_its} iterations with f_c and {pose_its} without"
-
-
-def _transpose_correct(chain: Chain, ref: list, prev: list, tolerance: list, params: EjmParams):
-    """Eq. 19 from ``prev`` for reference ``ref``: (q, iterations, failure).
-
-    ``δθ = α Ĵ_extᵀ ε̂`` (rows equilibrated, Buss's step length; linalg.transpose_step_small) while the
-    pose misses ε_d. The f_c row is dropped (pose alone, same iteration) once a step would take a joint
-    more than ``max_reference_move`` from ``prev`` or after ``transpose_iterations`` iterations (the
-    extended system has no solution close by: near a fold of f_c = 0, Ĵᵀε̂ → 0 with ε ≠ 0).
+    ``δθ = α Ĵ_extᵀ ε̂`` (rows equilibrated, Buss's step length) while the pose misses ε_d
+    (``tolerance`` ``(3,)``). The f_c row is dropped (pose alone, same iteration) once a step would take
+    a joint more than ``max_reference_move`` from ``prev`` or after ``transpose_iterations`` iterations
+    (the extended system has no solution close by: near a fold of f_c = 0, Ĵᵀε̂ → 0 with ε ≠ 0).
     Then the pose is polished to ``tol`` without self-motion (a few Gauss–Newton steps, ≲ 1 mm of
     tool motion): ε_d lets the tip sit 1 mm inside the contour, the tool capsule may only go 0.5 mm.
     """
     n = len(prev)
-    q = prev[:]
+    w = ck.work(chain)
+    q = prev.copy()
     rows, full_its, it = n, 0, 0
     while True:
         if rows == n:
-            pose, _, d, _, fc, A = extended_system_small(chain, q)
-            if min(d) <= 0:
-                return q, it, _DISTANCE_FAILURE
+            if ck.extended_into(chain, q, w) <= 0:
+                return q, it, INSIDE, full_its
         else:
-            pose, A = forward_small(chain, q)[3:]
-            fc = []
-        err = _pose_error(pose, ref)
-        if all(abs(v) <= t for v, t in zip(err, tolerance, strict=True)):
+            ck.forward_into(chain, q, w)
+            w.Jx[:3] = w.J
+        ck.pose_error_into(w.pose, ref, w.err)
+        if abs(w.err[0]) <= tolerance[0] and abs(w.err[1]) <= tolerance[1] and abs(w.err[2]) <= tolerance[2]:
             break
-        if it - full_its >= params.transpose_iterations:
-            return q, it, _missed_failure(full_its, it - full_its)
-        dq = transpose_step_small(A, [-v for v in err] + [-v for v in fc], rows)
-        if rows == n and (full_its >= params.transpose_iterations or max(
-                abs(a + v - b) for a, v, b in zip(q, dq, prev, strict=True)) > params.max_reference_move):
-            rows = 3  # the pose rows (m = 3 for a planar chain)
-            continue
-        q = [a + v for a, v in zip(q, dq, strict=True)]
+        if it - full_its >= transpose_iterations:
+            return q, it, MISSED, full_its
+        for i in range(3):
+            w.rhs[i] = -w.err[i]
+        for i in range(3, rows):
+            w.rhs[i] = -w.fc[i - 3]
+        ck.transpose_step_into(w.Jx, w.rhs, rows, w.dq, w.mat)
+        if rows == n:
+            far = False
+            for i in range(n):
+                far = far or abs(q[i] + w.dq[i] - prev[i]) > max_reference_move
+            if full_its >= transpose_iterations or far:
+                rows = 3  # the pose rows (m = 3 for a planar chain)
+                continue
+        q += w.dq
         it += 1
         if rows == n:
             full_its += 1
-    q, extra = _finish_pose(chain, ref, q, params)
-    return q, it + extra, None
+    return q, it + _finish_pose(chain, ref, q, tol, max_iterations, w), DONE, full_its
 
 
-def _newton_or_descent(J: list, N: list, Jx: list, err: list, fc: list) -> list:
-    """The Newton step on [pose; f_c] (eq. 19 with J_ext⁻¹) when its self-motion goes down g.
+@ck.compiled
+def _reach(offset, dq, budget):
+    """Largest α ≤ 1 with ``|offset + α dq| ≤ budget`` for every joint (``|offset| ≤ budget``)."""
+    alpha = 1.0
+    for i in range(len(dq)):
+        if dq[i] != 0:
+            alpha = min(alpha, (math.copysign(budget, dq[i]) - offset[i]) / dq[i])
+    return max(0.0, alpha)
+
+
+@ck.compiled
+def _newton_or_descent_into(w):
+    """``w.dq``: the Newton step on [pose; f_c] (eq. 19 with J_ext⁻¹) when its self-motion goes down g.
 
     Otherwise (near a fold of f_c = 0, where g curves down along the self-motion, or J_ext is
     singular) a modified Newton step: pose correction plus self-motion ``N a`` with
     ``a = −|H_r|⁻¹ f_c``, H_r = (∂f_c/∂θ) N the curvature of g along the self-motion with its
     eigenvalues made positive, so the step goes down g at a Newton-like scale.
     """
-    n, r = len(N), len(fc)
-    try:
-        dq = [-v for v in solve_small(Jx, err + fc)]
+    n, r = w.N.shape
+    w.rhs[:3] = w.err
+    w.rhs[3:] = w.fc
+    if ck.solve_into(w.Jx, w.rhs, w.dq, w.mat):
+        w.dq[:] = -w.dq
         # Self-motion coordinates a of dq (N has full column rank): descent iff f_cᵀ a < 0.
-        NtN = [[sum(N[i][p] * N[i][s] for i in range(n)) for s in range(r)] for p in range(r)]
-        a = solve_small(NtN, [sum(N[i][p] * dq[i] for i in range(n)) for p in range(r)])
-        if sum(f * v for f, v in zip(fc, a, strict=True)) <= 0:
-            return dq
-    except ZeroDivisionError:
-        pass
-    Nn, Jxn = np.array(N), np.array(Jx)
-    Hr = Jxn[3:] @ Nn
-    w, V = np.linalg.eigh(0.5 * (Hr + Hr.T))
-    w = np.maximum(np.abs(w), 1e-12 * max(float(np.abs(w).max()), 1e-300))
-    a = -(V / w) @ (V.T @ np.array(fc))
-    return (Nn @ a - np.array(pinv_apply_small(J, err))).tolist()
+        a = np.empty(r)
+        if ck.solve_into(w.N.T @ w.N, w.N.T @ w.dq, a, w.mat) and np.dot(w.fc, a) <= 0:
+            return
+    Hr = w.Jx[3:] @ w.N
+    lam, V = np.linalg.eigh(0.5 * (Hr + Hr.T))
+    lam = np.maximum(np.abs(lam), 1e-12 * max(np.abs(lam).max(), 1e-300))
+    a = -(V / lam) @ (V.T @ w.fc)
+    ck.pinv_apply_into(w.J, w.err, 0.0, w.vec)
+    w.dq[:] = w.N @ a - w.vec
 
 
-def _reach(offset: list, dq: list, budget: float) -> float:
-    """Largest α ≤ 1 with ``|offset + α dq| ≤ budget`` for every joint (``|offset| ≤ budget``)."""
-    alpha = 1.0
-    for o, v in zip(offset, dq, strict=True):
-        if v != 0:
-            alpha = min(alpha, (math.copysign(budget, v) - o) / v)
-    return max(0.0, alpha)
-
-
-def _finish_pose(chain: Chain, ref: list, q: list, params: EjmParams) -> tuple[list, int]:
-    """Pose corrections only (minimum norm, no self-motion) until within ``tol``."""
-    for extra in range(params.max_iterations):
-        _, _, _, pose, J = forward_small(chain, q)
-        err = _pose_error(pose, ref)
-        if max(abs(v) for v in err) <= params.tol:
-            return q, extra
-        q = [a - v for a, v in zip(q, pinv_apply_small(J, err), strict=True)]
-    return q, params.max_iterations
+@ck.compiled
+def newton_reference(chain, ref, prev, before, has_before, tol, step_tol, max_iterations, max_iteration_step,
+                     max_reference_move):
+    """Newton iterations on eq. 16 for reference ``ref`` from the secant predictor through ``before`` and
+    ``prev`` (``prev`` itself unless ``has_before``): (q ``(n,)``, iterations, status, converged on f_c = 0).
+    """
+    n = len(prev)
+    w = ck.work(chain)
+    q = prev.copy()
+    if has_before:
+        move = prev - before
+        guess = prev + _reach(np.zeros(n), move, max_reference_move) * move
+        ck.forward_into(chain, guess, w)
+        if ck.guard_distances_into(chain, w) > 0:
+            q = guess
+    for it in range(1, max_iterations + 1):
+        if ck.extended_into(chain, q, w) <= 0:
+            return q, it, INSIDE, False
+        ck.pose_error_into(w.pose, ref, w.err)
+        _newton_or_descent_into(w)
+        size = np.abs(w.dq).max()
+        if size > max_iteration_step:
+            w.dq[:] *= max_iteration_step / size
+        reach = _reach(q - prev, w.dq, max_reference_move)
+        if reach < 1.0:
+            # The motion budget of this reference is spent: go to its edge, land on the pose
+            # without self-motion, and pursue f_c = 0 again at the next reference.
+            q += reach * w.dq
+            return q, it + _finish_pose(chain, ref, q, tol, max_iterations, w), DONE, False
+        q += w.dq
+        # Newton converges quadratically: after a step ≤ step_tol the iterate is ~step_tol² from
+        # f_c = 0 (in rad); the pose is checked as it is.
+        if size <= step_tol:
+            ck.forward_into(chain, q, w)
+            ck.pose_error_into(w.pose, ref, w.err)
+            if max(abs(w.err[0]), abs(w.err[1]), abs(w.err[2])) <= tol:
+                return q, it, DONE, True
+    return q, max_iterations, DONE, False

@@ -38,11 +38,11 @@ and Jacobians for the repair; elites keep their scores.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from mjredund import chain_kernels as ck
 from mjredund.errors import ParameterError
 from mjredund.solvers import ga_operators as ops
 from mjredund.solvers.base import TOOL_CLEARANCE, Problem, Result, StepOutcome, walk
@@ -52,7 +52,7 @@ PAPER_DELTA_THETA = tuple(math.radians(d) for d in (4.0, 7.0, 8.0, 4.0))
 # Any other n: the same half-width for every joint, the mean of the paper's (5.75°), unless set.
 DEFAULT_DELTA_THETA = math.radians(5.75)
 DEFAULT_SEED = 0  # used when solve() gets no rng
-_DAMPING = 1e-12 * np.eye(3)  # [m², m, 1] added to J Jᵀ in the repair
+_DAMPING = 1e-12  # [m², m, 1] added to the diagonal of J Jᵀ in the repair
 
 
 @dataclass(frozen=True)
@@ -115,79 +115,6 @@ def _check_int(name: str, value, least: int) -> None:
         raise ParameterError(f"`{name}` must be an integer ≥ {least}, it is {value!r}")
 
 
-class StepEvaluator:
-    """Fitness, constraints and repair of one step, for a whole population in one batched FK.
-
-    It computes what ``problem.pose_error``, ``problem.distances`` and the link capsule distances compute
-    (tests/test_ga.py checks them against each other), fused to one cos/sin of the population per call.
-    """
-
-    def __init__(self, problem: Problem, k: int, centre: np.ndarray):
-        arm = problem.arm
-        self.arm = arm
-        self.centre = np.asarray(centre, dtype=float)
-        self.ref = problem.references[k]
-        self.tol = problem.tolerance
-        self.d0 = problem.d0
-        self.ccp_mode = problem.clearance == "ccp"
-        # constraint scales: ε_d per pose component, d0, and the tool's 0.5 mm.
-        self.scale = np.concatenate([self.tol, [self.d0, -TOOL_CLEARANCE]])
-
-    def _fk(self, x: np.ndarray):
-        """Link angles ``(P, n)``, their cos and sin, joint x and y ``(P, n + 1)`` (x and y apart: no stacking)."""
-        arm = self.arm
-        s = arm.base_yaw + np.cumsum(x, axis=1)
-        c, sn = np.cos(s), np.sin(s)
-        jx = np.empty((len(x), arm.n + 1))
-        jy = np.empty((len(x), arm.n + 1))
-        jx[:, 0], jy[:, 0] = arm.base
-        np.cumsum(arm.lengths * c, axis=1, out=jx[:, 1:])
-        np.cumsum(arm.lengths * sn, axis=1, out=jy[:, 1:])
-        jx[:, 1:] += arm.base[0]
-        jy[:, 1:] += arm.base[1]
-        return s, c, sn, jx, jy
-
-    def _pose_error(self, s, jx, jy) -> np.ndarray:
-        err = np.empty((len(s), 3))
-        err[:, 0] = jx[:, -1] - self.ref[0]
-        err[:, 1] = jy[:, -1] - self.ref[1]
-        err[:, 2] = (s[:, -1] - self.ref[2] + np.pi) % (2 * np.pi) - np.pi
-        return err
-
-    def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Fitness ``(P,)`` [rad] and constraints g ≤ 0 ``(P, 5)``: |e| − ε_d (3), d0 − min d, −0.5 mm − d_tool."""
-        arm = self.arm
-        s, c, sn, jx, jy = self._fk(x)
-        g = np.empty((len(x), 5))
-        g[:, :3] = np.abs(self._pose_error(s, jx, jy)) - self.tol
-        ox, oy = arm.obstacle_centre
-        rx, ry = ox - jx[:, :-1], oy - jy[:, :-1]  # obstacle centre from each joint, (P, n)
-        t = np.clip(rx * c + ry * sn, arm.capsule_start, arm.capsule_end)  # closest point on each capsule axis
-        link_d = np.hypot(rx - t * c, ry - t * sn) - arm.capsule_radius - arm.obstacle_radius
-        if self.ccp_mode:
-            cl, off = arm.ccp_links, arm.ccp_offsets
-            guarded = np.hypot(rx[:, cl] - off * c[:, cl], ry[:, cl] - off * sn[:, cl]) - arm.obstacle_radius
-        else:
-            guarded = link_d[:, :-1]
-        g[:, 3] = self.d0 - np.min(guarded, axis=1)
-        g[:, 4] = TOOL_CLEARANCE - link_d[:, -1]
-        return np.sum(np.abs(x - self.centre), axis=1), g
-
-    def repair(self, x: np.ndarray, iterations: int) -> np.ndarray:
-        """Gauss–Newton toward the reference pose: x ← x − J⁺ e, ``iterations`` times, ``(P, n)``."""
-        jac = np.empty((len(x), 3, self.arm.n))
-        jac[:, 2] = 1.0
-        for _ in range(iterations):
-            s, _, _, jx, jy = self._fk(x)
-            err = self._pose_error(s, jx, jy)
-            jac[:, 0] = jy[:, :-1] - jy[:, -1:]  # ∂x/∂θ_i = −(y_tip − y_i)
-            jac[:, 1] = jx[:, -1:] - jx[:, :-1]  # ∂y/∂θ_i = x_tip − x_i
-            jt = np.swapaxes(jac, 1, 2)
-            # A whisker of damping keeps J Jᵀ invertible at a stretched-out singularity; elsewhere it is nil.
-            x = x - (jt @ np.linalg.solve(jac @ jt + _DAMPING, err[..., None]))[..., 0]
-        return x
-
-
 @dataclass(frozen=True)
 class Generation:
     """One generation: the population and its scores. ``violation`` 0 means feasible."""
@@ -200,71 +127,105 @@ class Generation:
     rank: np.ndarray  # (pop,) Deb rank, 0 = best
 
 
-def evolve(ev: StepEvaluator, lower: np.ndarray, upper: np.ndarray, params: GAParams,
-           rng: np.random.Generator) -> Iterator[Generation]:
-    """The GA of one step as an endless stream of generations (the caller decides when to stop)."""
-    p = params
-    n_child = p.population - p.elite
-    n_cross = int(round(p.crossover_fraction * n_child))
+@ck.compiled
+def _fix(chain, x, ref, repair_iterations, lower, upper):
+    """Lamarckian repair in place; a repaired child that left the box is bounced back (it may then
+    miss ε_d and rank low)."""
+    if repair_iterations > 0:
+        ck.repair_into(chain, x, ref, repair_iterations, _DAMPING)
+        ops.bounce_back(x, lower, upper)
+
+
+@ck.compiled
+def _scores(chain, x, centre, ref, tol, d0, scale):
+    f, g = ck.population_scores(chain, x, centre, ref, tol, d0, TOOL_CLEARANCE)
+    return f, g, ops.constraint_violation(g, scale)
+
+
+@ck.compiled
+def evolve_step(chain, ref, centre, half, tol, d0, scale, population, elite, n_cross, tournament, mutation_scale,
+                mutation_rate, max_generations, stall_generations, stall_tolerance, repair_iterations, trace, rng):
+    """The GA of one step, every generation compiled, until ``max_generations`` or a stall.
+
+    Returns the last generation (x, fitness, g, violation, rank), its index, and, if ``trace``, every
+    generation's x, fitness, g, violation and rank stacked ``(generations + 1, pop, …)`` (else empty).
+    """
+    n = len(centre)
+    lower, upper = centre - half, centre + half
     width = upper - lower
-
-    def score(x):
-        f, g = ev.evaluate(x)
-        return f, g, ops.constraint_violation(g, ev.scale)
-
-    def fix(x):
-        if p.repair and p.repair_iterations:
-            # A repaired child that left the box is bounced back; it may then miss ε_d and rank low.
-            x = ops.bounce_back(ev.repair(x, p.repair_iterations), lower, upper)
-        return x
-
-    x = fix(ops.uniform_population(lower, upper, p.population, rng))
-    f, g, cv = score(x)
+    n_child = population - elite
+    x = ops.uniform_population(lower, upper, population, rng)
+    _fix(chain, x, ref, repair_iterations, lower, upper)
+    f, g, cv = _scores(chain, x, centre, ref, tol, d0, scale)
+    size = max_generations + 1 if trace else 0
+    tx, tf, tg = np.empty((size, population, n)), np.empty((size, population)), np.empty((size, population, 5))
+    tcv, trank = np.empty((size, population)), np.empty((size, population), dtype=np.int64)
+    best = np.full(max_generations + 1, np.inf)  # best feasible fitness of each generation
     gen = 0
     while True:
         rank = ops.deb_rank(f, cv)
-        yield Generation(gen, x, f, g, cv, rank)
+        b = np.argmin(rank)
+        if cv[b] <= 0:
+            best[gen] = f[b]
+        if trace:
+            tx[gen], tf[gen], tg[gen], tcv[gen], trank[gen] = x, f, g, cv, rank
+        if gen >= max_generations:
+            break
+        s = stall_generations
+        if gen >= s and np.isfinite(best[gen]) and best[gen - s] - best[gen] <= stall_tolerance:
+            break
         gen += 1
-        order = np.argsort(rank)
-        elite = order[:p.elite]
-        win = ops.tournament(rank, n_cross * 2 + (n_child - n_cross), p.tournament, rng)
-        kids_x = ops.crossover_single_point(x[win[:n_cross]], x[win[n_cross:2 * n_cross]], rng)
-        sigma = p.mutation_scale * width * max(0.0, 1.0 - gen / p.max_generations)
-        kids_m = ops.mut_gauss(x[win[2 * n_cross:]], sigma, p.mutation_rate, lower, upper, rng)
-        kids = fix(np.concatenate([kids_x, kids_m]))
-        kf, kg, kcv = score(kids)
-        x = np.concatenate([x[elite], kids])
-        f = np.concatenate([f[elite], kf])
-        g = np.concatenate([g[elite], kg])
-        cv = np.concatenate([cv[elite], kcv])
+        keep = np.argsort(rank)[:elite]
+        win = ops.tournament(rank, n_cross * 2 + (n_child - n_cross), tournament, rng)
+        kids = np.empty((n_child, n))
+        kids[:n_cross] = ops.crossover_single_point(x[win[:n_cross]], x[win[n_cross:2 * n_cross]], rng)
+        sigma = mutation_scale * width * max(0.0, 1.0 - gen / max_generations)
+        kids[n_cross:] = ops.mut_gauss(x[win[2 * n_cross:]], sigma, mutation_rate, lower, upper, rng)
+        _fix(chain, kids, ref, repair_iterations, lower, upper)
+        kf, kg, kcv = _scores(chain, kids, centre, ref, tol, d0, scale)
+        x = np.concatenate((x[keep], kids))
+        f = np.concatenate((f[keep], kf))
+        g = np.concatenate((g[keep], kg))
+        cv = np.concatenate((cv[keep], kcv))
+    return x, f, g, cv, rank, gen, tx[:gen + 1], tf[:gen + 1], tg[:gen + 1], tcv[:gen + 1], trank[:gen + 1]
 
 
-def run_step(ev: StepEvaluator, lower: np.ndarray, upper: np.ndarray, params: GAParams,
-             rng: np.random.Generator) -> tuple[Generation, int]:
-    """Evolve until max generations or stall; the last generation and the generations run."""
-    best_hist: list[float] = []
-    for gen in evolve(ev, lower, upper, params, rng):
-        b = int(np.argmin(gen.rank))
-        best_hist.append(gen.fitness[b] if gen.violation[b] <= 0 else math.inf)
-        if gen.index >= params.max_generations:
-            break
-        s = params.stall_generations
-        if len(best_hist) > s and math.isfinite(best_hist[-1]) \
-                and best_hist[-1 - s] - best_hist[-1] <= params.stall_tolerance:
-            break
-    return gen, gen.index
+class StepGA:
+    """The per-step GA of one problem and parameter set; ``run(k, centre, rng)`` evolves step k."""
+
+    def __init__(self, problem: Problem, params: GAParams):
+        p = params
+        self.problem = problem
+        self.chain = ck.chain_of(problem)
+        self.half = p.box(problem.arm.n)
+        self.tol = np.asarray(problem.tolerance, dtype=float)
+        # constraint scales: ε_d per pose component, d0, and the tool's 0.5 mm.
+        scale = np.concatenate([self.tol, [problem.d0, -TOOL_CLEARANCE]])
+        n_child = p.population - p.elite
+        self.settings = (self.tol, problem.d0, scale, p.population, p.elite,
+                         int(round(p.crossover_fraction * n_child)), p.tournament, p.mutation_scale, p.mutation_rate,
+                         p.max_generations, p.stall_generations, p.stall_tolerance,
+                         p.repair_iterations if p.repair else 0)
+
+    def run(self, k: int, centre: np.ndarray, rng: np.random.Generator,
+            trace: bool = False) -> tuple[Generation, list[Generation]]:
+        """The last generation of step k around ``centre`` ``(n,)`` and, if ``trace``, all of them."""
+        out = evolve_step(self.chain, self.problem.references[k], centre, self.half, *self.settings, trace, rng)
+        last = Generation(out[5], *out[:5])
+        history = [Generation(i, *(a[i] for a in out[6:])) for i in range(len(out[6]))]
+        return last, history
 
 
-def describe_violation(g: np.ndarray, ev: StepEvaluator) -> str:
+def describe_violation(g: np.ndarray, problem: Problem) -> str:
     """Which constraints the constraint vector ``g`` (5,) breaks, in words."""
     parts = []
     if np.any(g[:3] > 0):
-        e = g[:3] + ev.tol
+        e = g[:3] + problem.tolerance
         parts.append(f"pose outside ε_d (|e| = {e[0] * 1e3:.3f} mm, {e[1] * 1e3:.3f} mm, "
                      f"{math.degrees(e[2]):.3f}°)")
     if g[3] > 0:
-        what = "CCP clearance" if ev.ccp_mode else "link clearance"
-        parts.append(f"{what} {(ev.d0 - g[3]) * 1e3:.2f} mm < d0 = {ev.d0 * 1e3:g} mm")
+        what = "CCP clearance" if problem.clearance == "ccp" else "link clearance"
+        parts.append(f"{what} {(problem.d0 - g[3]) * 1e3:.2f} mm < d0 = {problem.d0 * 1e3:g} mm")
     if g[4] > 0:
         parts.append(f"tool clearance {(TOOL_CLEARANCE - g[4]) * 1e3:.2f} mm < {TOOL_CLEARANCE * 1e3:g} mm")
     return "; ".join(parts)
@@ -276,17 +237,20 @@ def solve(problem: Problem, params: GAParams | None = None, rng: np.random.Gener
     if not isinstance(params, GAParams):
         raise ParameterError(f"ga takes GAParams, not {type(params).__name__}")
     rng = np.random.default_rng(DEFAULT_SEED) if rng is None else rng
-    half = params.box(problem.arm.n)
+    ga = StepGA(problem, params)
+    # The first call loads the kernels from numba's cache (or compiles them): not in a step's time, and
+    # on a Generator of its own, so ``rng``'s stream is untouched.
+    ga.run(1, problem.arm.home.astype(float), np.random.default_rng(0))
 
     def step(k: int, q_prev: np.ndarray) -> StepOutcome:
-        ev = StepEvaluator(problem, k, q_prev)
-        last, gens = run_step(ev, q_prev - half, q_prev + half, params, rng)
+        last, _ = ga.run(k, q_prev, rng)
         b = int(np.argmin(last.rank))
         if last.violation[b] > 0:
-            return StepOutcome(last.x[b], gens, f"no individual satisfies the constraints after {gens} "
-                                                f"generations; the best breaks: {describe_violation(last.g[b], ev)}")
-        return StepOutcome(last.x[b].copy(), gens)
+            return StepOutcome(last.x[b], last.index,
+                               f"no individual satisfies the constraints after {last.index} generations; "
+                               f"the best breaks: {describe_violation(last.g[b], problem)}")
+        return StepOutcome(last.x[b].copy(), last.index)
 
     record = asdict(params)
-    record["delta_theta"] = half.tolist()
+    record["delta_theta"] = ga.half.tolist()
     return walk(problem, "ga", record, step)

@@ -26,22 +26,20 @@ null-space step of 10²–10⁴ rad):
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from mjredund import chain_kernels as ck
 from mjredund.errors import ParameterError
 from mjredund.solvers.base import Problem, Result, StepOutcome, check_positive, walk
-from mjredund.solvers.linalg import Chain, forward_small, gpm_step_small, guards_small, pinv_apply_small
 
 # Largest joint move of the null-space term in one reference [rad]: near the obstacle 1/d and 1/ρ
 # grow without bound, and with the pose part (≤ ~3.5° here) a step must stay under the 10° rule.
 MAX_NULL_STEP = math.radians(6.0)
 
-# z(d, grad_d, k) -> [n] [rad]: the null-space input of eq. 8 at reference k, from the guarded
-# distances [g] [m] and their gradient [g][n] [m/rad] (Python floats: see linalg's small path).
-Criterion = Callable[[list, list, int], list]
+# The criteria, as the compiled step takes them.
+MXDC, RPF = 0, 1
 
 
 def _check_loop(tol: float, max_iterations: int, max_null_step: float) -> None:
@@ -99,97 +97,110 @@ class RpfParams:
         _check_loop(self.tol, self.max_iterations, self.max_null_step)
 
 
-def mxdc_criterion(d, grad_d, d_ref: float) -> tuple[float, list]:
-    """F = Σ d_ref/d (eq. 10, dimensionless) and ∂F/∂θ ``[n]`` from distances ``[g]`` [m] and
-    their gradient ``[g][n]`` [m/rad]. Distances must be > 0. (Python floats: the hot path.)"""
-    n = len(grad_d[0])
-    F, dF = 0.0, [0.0] * n
-    for dj, gj in zip(d, grad_d, strict=True):
-        F += d_ref / dj
-        w = d_ref / (dj * dj)
-        for i in range(n):
-            dF[i] -= w * gj[i]
-    return F, dF
+@ck.compiled
+def mxdc_criterion(d, grad, d_ref, dF):
+    """F = Σ d_ref/d (eq. 10, dimensionless) from distances ``(g,)`` [m] and their gradient ``(g, n)``
+    [m/rad]; ``dF`` ``(n,)`` receives ∂F/∂θ. Distances must be > 0."""
+    F = 0.0
+    dF[:] = 0.0
+    for j in range(len(d)):
+        F += d_ref / d[j]
+        w = d_ref / (d[j] * d[j])
+        for i in range(len(dF)):
+            dF[i] -= w * grad[j, i]
+    return F
 
 
-def rpf_potential(d, grad_d, eta: float, rho0: float) -> tuple[float, list]:
-    """U = Σ ½η(ρ0/ρ − 1)² over ρ ≤ ρ0 (eq. 12, dimensionless) and ∂U/∂θ ``[n]``. ρ must be > 0."""
-    n = len(grad_d[0])
-    U, dU = 0.0, [0.0] * n
-    for dj, gj in zip(d, grad_d, strict=True):
-        if dj > rho0:
+@ck.compiled
+def rpf_potential(d, grad, eta, rho0, dU):
+    """U = Σ ½η(ρ0/ρ − 1)² over ρ ≤ ρ0 (eq. 12, dimensionless); ``dU`` ``(n,)`` receives ∂U/∂θ."""
+    U = 0.0
+    dU[:] = 0.0
+    for j in range(len(d)):
+        if d[j] > rho0:
             continue
-        excess = rho0 / dj - 1.0
+        excess = rho0 / d[j] - 1.0
         U += 0.5 * eta * excess * excess
-        w = eta * excess * rho0 / (dj * dj)
-        for i in range(n):
-            dU[i] -= w * gj[i]
-    return U, dU
+        w = eta * excess * rho0 / (d[j] * d[j])
+        for i in range(len(dU)):
+            dU[i] -= w * grad[j, i]
+    return U
 
 
-def mxdc(params: MxdcParams, problem: Problem) -> Criterion:
-    """z = −ψ_k ∂F/∂θ (eq. 11 with the sign that increases distance)."""
-    d_ref = problem.d0 if params.d_ref is None else params.d_ref
-
-    def z(d: list, grad: list, k: int) -> list:
-        psi = params.psi_max * k / problem.steps
-        return [-psi * v for v in mxdc_criterion(d, grad, d_ref)[1]]
-
-    return z
-
-
-def rpf(params: RpfParams, problem: Problem) -> Criterion:
-    """z = Σ R_p = −∂U/∂θ (eq. 13–14)."""
-
-    def z(d: list, grad: list, k: int) -> list:
-        return [-v for v in rpf_potential(d, grad, params.eta, params.rho0)[1]]
-
-    return z
+@ck.compiled
+def null_input_into(criterion, gain, length, d, grad, z):
+    """The null-space input z ``(n,)`` [rad] of eq. 8: MXDC z = −ψ ∂F/∂θ (eq. 11 with the sign that
+    increases distance; ``gain`` ψ_k, ``length`` d_ref), RPF z = Σ R_p = −∂U/∂θ (eq. 13–14; ``gain`` η,
+    ``length`` ρ0)."""
+    if criterion == MXDC:
+        mxdc_criterion(d, grad, length, z)
+        for i in range(len(z)):
+            z[i] *= -gain
+    else:
+        rpf_potential(d, grad, gain, length, z)
+        for i in range(len(z)):
+            z[i] = -z[i]
 
 
-def _pose_change(pose: list, ref: list) -> list:
-    """``x_d − x`` with the angle wrapped (task.pose_error, negated, in floats)."""
-    dphi = (ref[2] - pose[2] + math.pi) % (2 * math.pi) - math.pi
-    return [ref[0] - pose[0], ref[1] - pose[1], dphi]
+@ck.compiled
+def reference_step(chain, ref, q_prev, criterion, gain, length, tol, max_iterations, max_null_step):
+    """One reference: eq. 8 once from ``q_prev`` ``(n,)``, then pose corrections J⁺dx until within ``tol``.
+
+    Returns (q ``(n,)``, iterations, the smallest guarded distance at ``q_prev`` [m]); when that is ≤ 0
+    nothing is done (the criterion is undefined inside the obstacle) and iterations is 0.
+    """
+    w = ck.work(chain)
+    q = q_prev.copy()
+    ck.forward_into(chain, q, w)
+    low = ck.guards_into(chain, w, False)
+    if low <= 0:
+        return q, 0, low
+    null_input_into(criterion, gain, length, w.d, w.grad, w.vec)
+    ck.pose_error_into(w.pose, ref, w.err)
+    w.err[:] = -w.err  # dx = x_d − x: against the pose reached, so errors do not accumulate
+    ck.gpm_step_into(w.J, w.err, w.vec, max_null_step, w.dq, w.vec2)
+    q += w.dq
+    for it in range(1, max_iterations + 1):
+        ck.forward_into(chain, q, w)
+        ck.pose_error_into(w.pose, ref, w.err)
+        if max(abs(w.err[0]), abs(w.err[1]), abs(w.err[2])) <= tol or it == max_iterations:
+            return q, it, low
+        ck.pinv_apply_into(w.J, w.err, 0.0, w.dq)
+        q -= w.dq
+    return q, max_iterations, low
 
 
-def solve_gpm(problem: Problem, criterion: Criterion, tol: float, max_iterations: int,
+def solve_gpm(problem: Problem, criterion: int, gain, length: float, tol: float, max_iterations: int,
               max_null_step: float, method: str, params: dict) -> Result:
-    """Walk the references with eq. 8 closed-loop and the null-space input ``criterion``."""
-    chain = Chain.of(problem)
+    """Walk the references with eq. 8 closed-loop; ``gain(k)`` is the criterion's gain at reference k."""
+    chain = ck.chain_of(problem)
     refs = problem.references
+    # The first call loads the kernel from numba's cache (or compiles it): not in a step's time.
+    reference_step(chain, refs[1], problem.arm.home.astype(float), criterion, gain(1), length, tol,
+                   max_iterations, max_null_step)
 
     def step(k: int, q_prev: np.ndarray) -> StepOutcome:
-        ref = refs[k].tolist()
-        q = q_prev.tolist()
-        xs, ys, us, pose, J = forward_small(chain, q)
-        d, grad = guards_small(chain, xs, ys, us)
-        if min(d) <= 0:
-            return StepOutcome(q_prev, 0, f"guarded distance {min(d) * 1e3:.2f} mm ≤ 0 at the start of "
+        q, it, low = reference_step(chain, refs[k], q_prev, criterion, gain(k), length, tol, max_iterations,
+                                    max_null_step)
+        if it == 0:
+            return StepOutcome(q_prev, 0, f"guarded distance {low * 1e3:.2f} mm ≤ 0 at the start of "
                                           f"the step: the criterion is undefined inside the obstacle")
-        dq = gpm_step_small(J, _pose_change(pose, ref), criterion(d, grad, k), max_null_step)
-        q = [a + b for a, b in zip(q, dq, strict=True)]
-        for it in range(1, max_iterations + 1):
-            _, _, _, pose, J = forward_small(chain, q)
-            dx = _pose_change(pose, ref)
-            if max(abs(v) for v in dx) <= tol or it == max_iterations:
-                return StepOutcome(np.array(q), it)
-            q = [a + b for a, b in zip(q, pinv_apply_small(J, dx), strict=True)]
-        raise AssertionError("unreachable")
+        return StepOutcome(q, it)
 
     return walk(problem, method, params, step)
 
 
 def solve_mxdc(problem: Problem, params: MxdcParams | None = None, rng=None) -> Result:
-    """GPM with MXDC (paper §3.1.1). ``rng`` is unused: the method is deterministic."""
+    """GPM with MXDC (paper §3.1.1): ψ_k = psi_max·k/n_g. ``rng`` is unused: the method is deterministic."""
     params = MxdcParams() if params is None else params
-    record = {**asdict(params), "d_ref": problem.d0 if params.d_ref is None else params.d_ref}
-    return solve_gpm(problem, mxdc(params, problem), params.tol, params.max_iterations,
-                     params.max_null_step, "gpm-mxdc", record)
+    d_ref = problem.d0 if params.d_ref is None else params.d_ref
+    record = {**asdict(params), "d_ref": d_ref}
+    return solve_gpm(problem, MXDC, lambda k: params.psi_max * k / problem.steps, d_ref, params.tol,
+                     params.max_iterations, params.max_null_step, "gpm-mxdc", record)
 
 
 def solve_rpf(problem: Problem, params: RpfParams | None = None, rng=None) -> Result:
     """GPM with RPF (paper §3.1.2). ``rng`` is unused: the method is deterministic."""
     params = RpfParams() if params is None else params
-    return solve_gpm(problem, rpf(params, problem), params.tol, params.max_iterations,
+    return solve_gpm(problem, RPF, lambda k: params.eta, params.rho0, params.tol, params.max_iterations,
                      params.max_null_step, "gpm-rpf", asdict(params))

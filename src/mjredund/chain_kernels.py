@@ -1,0 +1,578 @@
+"""The solvers' per-step maths of a planar chain, compiled by numba: kinematics, guarded distances, Jacobian algebra."""
+
+# Conventions. A configuration ``q`` is ``(n,)`` [rad]; link i (0-based) has absolute angle
+# ``s_i = base_yaw + q_0 + … + q_i`` and direction ``(cs[i], ss[i])``; ``P`` ``(n + 1, 2)`` [m] holds
+# joints 1..n and the tool tip; ``J`` ``(3, n)`` is ∂(x, y, φ)/∂q; r = n − 3 is the redundancy.
+# kinematics.py and clearance.py are the numpy reference these kernels are tested against.
+# Functions named ``*_into`` write into the arrays they are given (the solvers' loops allocate a
+# :class:`Work` once per reference); the others allocate their results (for callers outside numba).
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+# Every kernel: cached on disk; a division by zero gives inf/nan as numpy does (no exception check in
+# the inner loops, which costs ×3–×10 on these small loops).
+compiled = njit(cache=True, error_model="numpy")
+
+
+class Chain(NamedTuple):
+    """An arm and a clearance mode as the kernels read them (SI units).
+
+    Guard j is a point on link ``guard_links[j]``: at ``guard_offsets[j]`` from its joint when
+    ``fixed_guards`` (the CCPs, ccp mode), else the point of the capsule axis closest to the
+    obstacle centre, clipped to ``[cap_start[j], cap_end[j]]`` (links 1..n−1, links mode). Its
+    guarded distance is its distance to the centre less ``guard_radius[j]`` (the obstacle radius,
+    plus the capsule's in links mode). The tool capsule (the last link) is kept apart: the tool
+    rides on the contour and has its own requirement.
+    """
+
+    lengths: np.ndarray  # (n,) [m]
+    base: np.ndarray  # (3,) joint 1 at x, y [m]; base yaw [rad]
+    centre: np.ndarray  # (2,) obstacle centre [m]
+    guard_links: np.ndarray  # (g,) int64
+    guard_offsets: np.ndarray  # (g,) [m], read when fixed_guards
+    fixed_guards: bool
+    guard_radius: np.ndarray  # (g,) [m]
+    cap_start: np.ndarray  # (g,) [m]
+    cap_end: np.ndarray  # (g,) [m]
+    tool_start: float  # [m] tool capsule segment along the last link
+    tool_end: float  # [m]
+    tool_radius: float  # [m] tool capsule radius + obstacle radius
+
+
+def chain_of(problem) -> Chain:
+    """The :class:`Chain` of ``problem``'s arm in its clearance mode."""
+    arm = problem.arm
+    n = arm.n
+    if problem.clearance == "ccp":
+        links = np.asarray(arm.ccp_links, np.int64)
+        offsets = np.asarray(arm.ccp_offsets, float)
+        radius = np.full(len(links), float(arm.obstacle_radius))
+    else:
+        links = np.arange(n - 1, dtype=np.int64)
+        offsets = np.zeros(n - 1)
+        radius = arm.obstacle_radius + np.asarray(arm.capsule_radius, float)[links]
+    return Chain(np.ascontiguousarray(arm.lengths, float),
+                 np.array([arm.base[0], arm.base[1], arm.base_yaw], float),
+                 np.array(arm.obstacle_centre, float), links, offsets, problem.clearance == "ccp", radius,
+                 np.asarray(arm.capsule_start, float)[links], np.asarray(arm.capsule_end, float)[links],
+                 float(arm.capsule_start[n - 1]), float(arm.capsule_end[n - 1]),
+                 float(arm.capsule_radius[n - 1] + arm.obstacle_radius))
+
+
+class Work(NamedTuple):
+    """Scratch arrays of one configuration (shapes for n joints, g guards, r = n − 3)."""
+
+    P: np.ndarray  # (n + 1, 2) [m]
+    cs: np.ndarray  # (n,)
+    ss: np.ndarray  # (n,)
+    pose: np.ndarray  # (3,)
+    J: np.ndarray  # (3, n)
+    err: np.ndarray  # (3,) pose − reference
+    d: np.ndarray  # (g,) [m]
+    grad: np.ndarray  # (g, n) [m/rad]
+    hess: np.ndarray  # (g, n, n) [m/rad²]
+    dg: np.ndarray  # (n,) ∂g/∂θ of g = Σ 1/d
+    H: np.ndarray  # (n, n) ∂²g/∂θ²
+    adj: np.ndarray  # (3, 3) adjugate of J's first three columns
+    N: np.ndarray  # (n, r) eq. 17
+    dN: np.ndarray  # (n, n, r) ∂N/∂q_k, k first
+    fc: np.ndarray  # (r,)
+    Jx: np.ndarray  # (n, n) eq. 16
+    dq: np.ndarray  # (n,)
+    vec: np.ndarray  # (n,) scratch
+    vec2: np.ndarray  # (n,) scratch
+    rhs: np.ndarray  # (n,) scratch
+    mat: np.ndarray  # (n, n + 1) scratch (elimination, equilibrated rows)
+
+
+@compiled
+def work(chain):
+    """A :class:`Work` sized for ``chain``."""
+    n = len(chain.lengths)
+    g = len(chain.guard_links)
+    r = n - 3
+    return Work(np.empty((n + 1, 2)), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)), np.empty(3),
+                np.empty(g), np.empty((g, n)), np.zeros((g, n, n)), np.empty(n), np.empty((n, n)),
+                np.empty((3, 3)), np.empty((n, r)), np.empty((n, n, r)), np.empty(r), np.empty((n, n)),
+                np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, n + 1)))
+
+
+# --- kinematics -------------------------------------------------------------------------------------
+
+@compiled
+def forward_into(chain, q, w):
+    """Joint positions, link directions, tool pose ``(x, y, φ)`` (φ unwrapped) and J at ``q``."""
+    P, J = w.P, w.J
+    n = len(chain.lengths)
+    x, y, s = chain.base[0], chain.base[1], chain.base[2]
+    P[0, 0], P[0, 1] = x, y
+    for i in range(n):
+        s += q[i]
+        c, sn = math.cos(s), math.sin(s)
+        w.cs[i], w.ss[i] = c, sn
+        x += chain.lengths[i] * c
+        y += chain.lengths[i] * sn
+        P[i + 1, 0], P[i + 1, 1] = x, y
+    w.pose[0], w.pose[1], w.pose[2] = x, y, s
+    for i in range(n):
+        # The tip turns about joint i: velocity ⊥ to the lever arm tip − P_i.
+        J[0, i] = P[i, 1] - y
+        J[1, i] = x - P[i, 0]
+        J[2, i] = 1.0
+
+
+@compiled
+def pose_error_into(pose, ref, err):
+    """``pose − ref`` with the angle folded into [−π, π) (task.pose_error)."""
+    err[0] = pose[0] - ref[0]
+    err[1] = pose[1] - ref[1]
+    err[2] = (pose[2] - ref[2] + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@compiled
+def forward(chain, q):
+    """Joints ``(n + 1, 2)`` [m], link cos and sin ``(n,)``, pose ``(3,)`` and J ``(3, n)`` at ``q``."""
+    w = work(chain)
+    forward_into(chain, q, w)
+    return w.P, w.cs, w.ss, w.pose, w.J
+
+
+# --- guarded distances --------------------------------------------------------------------------------
+
+@compiled
+def _offset(P, cs, ss, b, start, end, cx, cy):
+    """Clipped offset along link ``b`` of its capsule axis point closest to ``(cx, cy)``, and whether
+    the unclipped one lies strictly inside ``(start, end)``. (Arrays and scalars only: a call that
+    passes the Chain or the Work tuple copies every array in them.)"""
+    t0 = (cx - P[b, 0]) * cs[b] + (cy - P[b, 1]) * ss[b]
+    return min(max(t0, start), end), start < t0 < end
+
+
+@compiled
+def guard_distances_into(chain, w):
+    """The guarded distances ``w.d`` ``(g,)`` [m] after :func:`forward_into`; returns their minimum."""
+    cx, cy = chain.centre[0], chain.centre[1]
+    low = np.inf
+    for j in range(len(chain.guard_links)):
+        b = chain.guard_links[j]
+        t = chain.guard_offsets[j] if chain.fixed_guards else _offset(
+            w.P, w.cs, w.ss, b, chain.cap_start[j], chain.cap_end[j], cx, cy)[0]
+        d = math.hypot(w.P[b, 0] + t * w.cs[b] - cx, w.P[b, 1] + t * w.ss[b] - cy) - chain.guard_radius[j]
+        w.d[j] = d
+        low = min(low, d)
+    return low
+
+
+@compiled
+def guards_into(chain, w, hessian):
+    """Guarded distances ``w.d``, their gradient ``w.grad`` ``(g, n)`` and, if ``hessian``, ``w.hess``
+    ``(g, n, n)`` after :func:`forward_into`; returns the smallest distance.
+
+    Joint i moves guard j iff i ≤ its link b: ∂p/∂q_i = perp(p − P_i), ∂d/∂q_i = u · perp(p − P_i) with
+    u the unit vector from the centre (in links mode the closest point may be held fixed: envelope
+    theorem). Hessian: a fixed point (CCP, clipped capsule end) has ∂²p/∂q_i∂q_k = −(p − P_max(i,k));
+    an interior closest point makes d = σ (c − P_b)·n_b − R, ∂²d/∂q_i∂q_k = σ cross(c − P_min(i,k), u_b).
+    """
+    P, cs, ss = w.P, w.cs, w.ss
+    n = len(cs)
+    cx, cy = chain.centre[0], chain.centre[1]
+    low = np.inf
+    for j in range(len(chain.guard_links)):
+        b = chain.guard_links[j]
+        ux, uy = cs[b], ss[b]
+        t, interior = chain.guard_offsets[j], False
+        if not chain.fixed_guards:
+            t, interior = _offset(P, cs, ss, b, chain.cap_start[j], chain.cap_end[j], cx, cy)
+        px, py = P[b, 0] + t * ux, P[b, 1] + t * uy
+        rho = math.hypot(px - cx, py - cy)
+        wx, wy = (px - cx) / rho, (py - cy) / rho
+        w.d[j] = rho - chain.guard_radius[j]
+        low = min(low, w.d[j])
+        for i in range(n):
+            w.grad[j, i] = (px - P[i, 0]) * wy - (py - P[i, 1]) * wx if i <= b else 0.0
+        if not hessian:
+            continue
+        sigma = 1.0 if ux * (cy - P[b, 1]) - uy * (cx - P[b, 0]) > 0 else -1.0
+        for i in range(n):
+            for k in range(n):
+                if i > b or k > b:
+                    w.hess[j, i, k] = 0.0
+                elif interior:
+                    m = min(i, k)
+                    w.hess[j, i, k] = sigma * ((cx - P[m, 0]) * uy - (cy - P[m, 1]) * ux)
+                else:
+                    m = max(i, k)
+                    aa = (px - P[i, 0]) * (px - P[k, 0]) + (py - P[i, 1]) * (py - P[k, 1])
+                    aw = (px - P[m, 0]) * wx + (py - P[m, 1]) * wy
+                    w.hess[j, i, k] = (aa - w.grad[j, i] * w.grad[j, k]) / rho - aw
+    return low
+
+
+@compiled
+def tool_distance_into(chain, w):
+    """Surface distance of the tool capsule (last link) to the obstacle [m] after :func:`forward_into`."""
+    b = len(chain.lengths) - 1
+    cx, cy = chain.centre[0], chain.centre[1]
+    t = _offset(w.P, w.cs, w.ss, b, chain.tool_start, chain.tool_end, cx, cy)[0]
+    return math.hypot(w.P[b, 0] + t * w.cs[b] - cx, w.P[b, 1] + t * w.ss[b] - cy) - chain.tool_radius
+
+
+@compiled
+def guards(chain, q, hessian):
+    """Guarded distances ``(g,)`` [m], gradient ``(g, n)`` and Hessian ``(g, n, n)`` (zeros unless
+    ``hessian``) at ``q``, and the tool capsule's distance [m]."""
+    w = work(chain)
+    forward_into(chain, q, w)
+    guards_into(chain, w, hessian)
+    return w.d, w.grad, w.hess, tool_distance_into(chain, w)
+
+
+@compiled
+def objective_into(w, hessian):
+    """g = Σ 1/d over the guards [1/m], ``w.dg`` = ∂g/∂θ and, if ``hessian``, ``w.H`` = ∂²g/∂θ²
+    (∂²(1/d) = 2 ∇d ∇dᵀ / d³ − ∇²d / d²), after :func:`guards_into`."""
+    n = len(w.dg)
+    w.dg[:] = 0.0
+    w.H[:] = 0.0
+    total = 0.0
+    for j in range(len(w.d)):
+        inv2 = 1.0 / (w.d[j] * w.d[j])
+        two3 = 2.0 * inv2 / w.d[j]
+        total += 1.0 / w.d[j]
+        for i in range(n):
+            w.dg[i] -= inv2 * w.grad[j, i]
+        if hessian:
+            for i in range(n):
+                for k in range(n):
+                    w.H[i, k] += two3 * w.grad[j, i] * w.grad[j, k] - inv2 * w.hess[j, i, k]
+    return total
+
+
+@compiled
+def objective(chain, q):
+    """g = Σ 1/d [1/m], ∂g/∂θ ``(n,)`` and ∂²g/∂θ² ``(n, n)`` at ``q``."""
+    w = work(chain)
+    forward_into(chain, q, w)
+    guards_into(chain, w, True)
+    return objective_into(w, True), w.dg, w.H
+
+
+# --- Jacobian algebra ---------------------------------------------------------------------------------
+
+@compiled
+def pinv_apply_into(J, v, damping, out):
+    """``out = Jᵀ (J Jᵀ + damping·I)⁻¹ v`` for a 3-row J: ``J⁺ v`` (eq. 5) when damping is 0, by
+    Cramer's rule on the symmetric 3 × 3 ``J Jᵀ``."""
+    n = J.shape[1]
+    m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+    for i in range(n):
+        a, b, c = J[0, i], J[1, i], J[2, i]
+        m00 += a * a
+        m01 += a * b
+        m02 += a * c
+        m11 += b * b
+        m12 += b * c
+        m22 += c * c
+    m00 += damping
+    m11 += damping
+    m22 += damping
+    c00, c01, c02 = m11 * m22 - m12 * m12, m02 * m12 - m01 * m22, m01 * m12 - m02 * m11
+    c11, c12, c22 = m00 * m22 - m02 * m02, m01 * m02 - m00 * m12, m00 * m11 - m01 * m01
+    det = m00 * c00 + m01 * c01 + m02 * c02
+    y0 = (c00 * v[0] + c01 * v[1] + c02 * v[2]) / det
+    y1 = (c01 * v[0] + c11 * v[1] + c12 * v[2]) / det
+    y2 = (c02 * v[0] + c12 * v[1] + c22 * v[2]) / det
+    for i in range(n):
+        out[i] = J[0, i] * y0 + J[1, i] * y1 + J[2, i] * y2
+
+
+@compiled
+def pinv_apply(J, v):
+    """``J⁺ v`` ``(n,)`` for a full-row-rank 3-row J ``(3, n)``, ``v`` ``(3,)``."""
+    out = np.empty(J.shape[1])
+    pinv_apply_into(J, v, 0.0, out)
+    return out
+
+
+@compiled
+def gpm_step_into(J, dx, z, max_null_step, out, scratch):
+    """Eq. 8: ``out = J⁺ dx + (I − J⁺J) z`` [rad]; ``dx`` ``(3,)`` pose change, ``z`` ``(n,)`` [rad].
+
+    The null-space term is scaled down (direction kept) to move no joint more than ``max_null_step``.
+    ``scratch`` ``(n,)`` is overwritten.
+    """
+    n = len(z)
+    Jz = np.zeros(3)
+    for row in range(3):
+        for i in range(n):
+            Jz[row] += J[row, i] * z[i]
+    pinv_apply_into(J, Jz, 0.0, scratch)
+    size = 0.0
+    for i in range(n):
+        scratch[i] = z[i] - scratch[i]
+        size = max(size, abs(scratch[i]))
+    scale = max_null_step / size if size > max_null_step else 1.0
+    pinv_apply_into(J, dx, 0.0, out)
+    for i in range(n):
+        out[i] += scale * scratch[i]
+
+
+@compiled
+def gpm_step(J, dx, z, max_null_step):
+    """Eq. 8 (see :func:`gpm_step_into`), ``(n,)`` [rad]."""
+    out, scratch = np.empty(len(z)), np.empty(len(z))
+    gpm_step_into(J, dx, z, max_null_step, out, scratch)
+    return out
+
+
+@compiled
+def _cross_row(out, row, a0, a1, a2, b0, b1, b2):
+    out[row, 0] = a1 * b2 - a2 * b1
+    out[row, 1] = a2 * b0 - a0 * b2
+    out[row, 2] = a0 * b1 - a1 * b0
+
+
+@compiled
+def null_basis_into(J, adj, N):
+    """Eq. 17 for m = 3: ``N = det(J_a) [J_a⁻¹ J_b; −I_r]`` = ``[adj(J_a) J_b; −det(J_a) I_r]`` ``(n, r)``,
+    J = (J_a J_b), J_a its first 3 columns; ``adj`` (3, 3) receives adj(J_a). Returns det(J_a).
+
+    Written with the adjugate (rows b×c, c×a, a×b of J_a's columns a, b, c), N is a polynomial in J:
+    smooth everywhere, and zero (not undefined) where J_a is singular.
+    """
+    n = J.shape[1]
+    _cross_row(adj, 0, J[0, 1], J[1, 1], J[2, 1], J[0, 2], J[1, 2], J[2, 2])
+    _cross_row(adj, 1, J[0, 2], J[1, 2], J[2, 2], J[0, 0], J[1, 0], J[2, 0])
+    _cross_row(adj, 2, J[0, 0], J[1, 0], J[2, 0], J[0, 1], J[1, 1], J[2, 1])
+    det = adj[0, 0] * J[0, 0] + adj[0, 1] * J[1, 0] + adj[0, 2] * J[2, 0]
+    N[:] = 0.0
+    for jj in range(n - 3):
+        for i in range(3):
+            N[i, jj] = adj[i, 0] * J[0, 3 + jj] + adj[i, 1] * J[1, 3 + jj] + adj[i, 2] * J[2, 3 + jj]
+        N[3 + jj, jj] = -det
+    return det
+
+
+@compiled
+def null_basis(J):
+    """Eq. 17 (see :func:`null_basis_into`) for a 3-row ``J`` ``(3, n)``: ``(n, n − 3)``, J N = 0."""
+    N = np.empty((J.shape[1], J.shape[1] - 3))
+    null_basis_into(J, np.empty((3, 3)), N)
+    return N
+
+
+@compiled
+def null_basis_derivative_into(J, P, adj, dN):
+    """∂N/∂q_k of eq. 17 for a planar chain, ``dN`` ``(n, n, r)`` (k first), after :func:`null_basis_into`.
+
+    ∂J/∂q_k has column j = (−lever_max(j,k), 0), lever_m = tip − P_m: column j's lever arm turns
+    about joint max(j, k). Then d(b×c) = db×c + b×dc, … and d det = Σ_i adj_i · dcol_i (Jacobi).
+    """
+    n = J.shape[1]
+    tx, ty = P[n, 0], P[n, 1]
+    dadj = np.empty((3, 3))
+    for k in range(n):
+        m1, m2 = max(1, k), max(2, k)
+        da0, da1 = P[k, 0] - tx, P[k, 1] - ty
+        db0, db1 = P[m1, 0] - tx, P[m1, 1] - ty
+        dc0, dc1 = P[m2, 0] - tx, P[m2, 1] - ty
+        a0, a1, a2 = J[0, 0], J[1, 0], J[2, 0]
+        b0, b1, b2 = J[0, 1], J[1, 1], J[2, 1]
+        c0, c1, c2 = J[0, 2], J[1, 2], J[2, 2]
+        # d(b×c) = db×c + b×dc with db = (db0, db1, 0), and cyclically.
+        dadj[0, 0] = db1 * c2 - b2 * dc1
+        dadj[0, 1] = -db0 * c2 + b2 * dc0
+        dadj[0, 2] = db0 * c1 - db1 * c0 + b0 * dc1 - b1 * dc0
+        dadj[1, 0] = dc1 * a2 - c2 * da1
+        dadj[1, 1] = -dc0 * a2 + c2 * da0
+        dadj[1, 2] = dc0 * a1 - dc1 * a0 + c0 * da1 - c1 * da0
+        dadj[2, 0] = da1 * b2 - a2 * db1
+        dadj[2, 1] = -da0 * b2 + a2 * db0
+        dadj[2, 2] = da0 * b1 - da1 * b0 + a0 * db1 - a1 * db0
+        ddet = (adj[0, 0] * da0 + adj[0, 1] * da1 + adj[1, 0] * db0 + adj[1, 1] * db1
+                + adj[2, 0] * dc0 + adj[2, 1] * dc1)
+        for jj in range(n - 3):
+            col = 3 + jj
+            m = max(col, k)
+            dj0, dj1 = P[m, 0] - tx, P[m, 1] - ty
+            for i in range(3):
+                dN[k, i, jj] = (dadj[i, 0] * J[0, col] + dadj[i, 1] * J[1, col] + dadj[i, 2] * J[2, col]
+                                + adj[i, 0] * dj0 + adj[i, 1] * dj1)
+            for ii in range(n - 3):
+                dN[k, 3 + ii, jj] = -ddet if ii == jj else 0.0
+
+
+@compiled
+def null_basis_derivative(J, P):
+    """∂N/∂q_k ``(n, n, r)`` (k first) of the planar chain with pose Jacobian J and joints P."""
+    n = J.shape[1]
+    adj, N, dN = np.empty((3, 3)), np.empty((n, n - 3)), np.empty((n, n, n - 3))
+    null_basis_into(J, adj, N)
+    null_basis_derivative_into(J, P, adj, dN)
+    return dN
+
+
+@compiled
+def extended_into(chain, q, w):
+    """Everything of eq. 15–17 at ``q``: pose, J, guards, g = Σ 1/d, N, f_c = Nᵀ ∂g/∂θ ``w.fc`` and
+    J_ext = [J; ∂f_c/∂θ] ``w.Jx`` (eq. 16), ∂(Nᵀ ∇g)/∂θ_k = (∂N/∂θ_k)ᵀ ∇g + Nᵀ ∇²g e_k.
+    Returns the smallest guarded distance (g, f_c and J_ext are meaningless when it is ≤ 0)."""
+    n = len(q)
+    forward_into(chain, q, w)
+    low = guards_into(chain, w, True)
+    objective_into(w, True)
+    null_basis_into(w.J, w.adj, w.N)
+    null_basis_derivative_into(w.J, w.P, w.adj, w.dN)
+    w.Jx[:3] = w.J
+    for jj in range(n - 3):
+        acc = 0.0
+        for i in range(n):
+            acc += w.N[i, jj] * w.dg[i]
+        w.fc[jj] = acc
+        for k in range(n):
+            acc = 0.0
+            for i in range(n):
+                acc += w.dN[k, i, jj] * w.dg[i] + w.N[i, jj] * w.H[i, k]
+            w.Jx[3 + jj, k] = acc
+    return low
+
+
+@compiled
+def extended_system(chain, q):
+    """Pose ``(3,)``, J ``(3, n)``, distances ``(g,)``, N ``(n, r)``, f_c ``(r,)`` and J_ext ``(n, n)`` at ``q``."""
+    w = work(chain)
+    extended_into(chain, q, w)
+    return w.pose, w.J, w.d, w.N, w.fc, w.Jx
+
+
+@compiled
+def transpose_step_into(A, e, rows, out, scratch):
+    """One transpose-Jacobian step ``out = α Âᵀ ê`` for ``A δθ ≈ e`` (eq. 19 with eq. 18's K eliminated)
+    on the first ``rows`` rows of ``A`` ``(≥ rows, n)``; ``scratch`` ``(≥ rows, n + 1)`` is overwritten.
+
+    Rows are equilibrated (``Â = D A``, ``ê = D e``, ``D = diag(1/‖A_i‖)``): each scaled residual is the
+    first-order joint distance [rad] to that row's level set, so the step does not depend on the units
+    of any row. ``α = ⟨ê, ÂÂᵀê⟩ / ‖ÂÂᵀê‖²`` minimises ``‖ê − α ÂÂᵀê‖`` (Buss, "Introduction to inverse
+    kinematics with Jacobian transpose, pseudoinverse and damped least squares methods", §4).
+    Zero rows are left out; the step is zero where ``Âᵀê = 0``.
+    """
+    n = A.shape[1]
+    used = 0
+    for i in range(rows):
+        acc = 0.0
+        for c in range(n):
+            acc += A[i, c] * A[i, c]
+        if acc > 0.0:
+            size = math.sqrt(acc)
+            for c in range(n):
+                scratch[used, c] = A[i, c] / size
+            scratch[used, n] = e[i] / size
+            used += 1
+    for c in range(n):
+        acc = 0.0
+        for i in range(used):
+            acc += scratch[i, c] * scratch[i, n]
+        out[c] = acc
+    num = den = 0.0
+    for i in range(used):
+        acc = 0.0
+        for c in range(n):
+            acc += scratch[i, c] * out[c]
+        num += scratch[i, n] * acc
+        den += acc * acc
+    alpha = num / den if den > 0.0 else 0.0
+    for c in range(n):
+        out[c] *= alpha
+
+
+@compiled
+def transpose_step(A, e, rows):
+    """Eq. 19's step (see :func:`transpose_step_into`), ``(n,)``."""
+    out = np.empty(A.shape[1])
+    transpose_step_into(A, e, rows, out, np.empty((rows, A.shape[1] + 1)))
+    return out
+
+
+@compiled
+def solve_into(A, b, out, scratch):
+    """``out = A⁻¹ b`` for a small square A by Gaussian elimination with partial pivoting; False
+    (``out`` undefined) where A is singular. ``scratch`` ``(≥ n, ≥ n + 1)`` is overwritten."""
+    n = len(b)
+    M = scratch
+    for i in range(n):
+        for k in range(n):
+            M[i, k] = A[i, k]
+        M[i, n] = b[i]
+    for col in range(n):
+        piv = col
+        for i in range(col + 1, n):
+            if abs(M[i, col]) > abs(M[piv, col]):
+                piv = i
+        if M[piv, col] == 0.0:
+            return False
+        if piv != col:
+            for k in range(col, n + 1):
+                M[col, k], M[piv, k] = M[piv, k], M[col, k]
+        for i in range(col + 1, n):
+            f = M[i, col] / M[col, col]
+            if f != 0.0:
+                for k in range(col, n + 1):
+                    M[i, k] -= f * M[col, k]
+    for i in range(n - 1, -1, -1):
+        acc = M[i, n]
+        for k in range(i + 1, n):
+            acc -= M[i, k] * out[k]
+        out[i] = acc / M[i, i]
+    return True
+
+
+@compiled
+def solve(A, b):
+    """``(A⁻¹ b, True)``, or ``(undefined, False)`` where A ``(n, n)`` is singular."""
+    n = len(b)
+    out = np.empty(n)
+    ok = solve_into(A, b, out, np.empty((n, n + 1)))
+    return out, ok
+
+
+# --- a population (GA) --------------------------------------------------------------------------------
+
+@compiled
+def population_scores(chain, x, centre, ref, tol, d0, tool_min):
+    """Fitness Σ|x − centre| ``(P,)`` [rad] (eq. 22) and constraints g ≤ 0 ``(P, 5)`` (eq. 23) of every row
+    of ``x`` ``(P, n)``: |pose − ref| − tol (3), d0 − smallest guarded distance, tool_min − tool distance."""
+    pop, n = x.shape
+    w = work(chain)
+    fit, g = np.empty(pop), np.empty((pop, 5))
+    for p in range(pop):
+        forward_into(chain, x[p], w)
+        pose_error_into(w.pose, ref, w.err)
+        for c in range(3):
+            g[p, c] = abs(w.err[c]) - tol[c]
+        g[p, 3] = d0 - guard_distances_into(chain, w)
+        g[p, 4] = tool_min - tool_distance_into(chain, w)
+        acc = 0.0
+        for i in range(n):
+            acc += abs(x[p, i] - centre[i])
+        fit[p] = acc
+    return fit, g
+
+
+@compiled
+def repair_into(chain, x, ref, iterations, damping):
+    """Gauss–Newton toward the pose ``ref``: each row of ``x`` ``(P, n)`` ← x − Jᵀ(JJᵀ + damping·I)⁻¹ e,
+    ``iterations`` times, in place (the damping keeps J Jᵀ invertible where the arm is stretched out)."""
+    w = work(chain)
+    for p in range(x.shape[0]):
+        for _ in range(iterations):
+            forward_into(chain, x[p], w)
+            pose_error_into(w.pose, ref, w.err)
+            pinv_apply_into(w.J, w.err, damping, w.dq)
+            for i in range(x.shape[1]):
+                x[p, i] -= w.dq[i]
