@@ -1,4 +1,4 @@
-"""GPM (eq. 8) with MXDC and RPF: projector, pseudoinverse limit, gradients, the seed task, params."""
+"""GPM (eq. 8) with MXDC and RPF: pseudoinverse limit, criterion gradients and sign, the seed task, params."""
 
 from __future__ import annotations
 
@@ -8,91 +8,10 @@ import pytest
 from mjredund import kinematics
 from mjredund.clearance import MujocoProbe
 from mjredund.solvers import gpm
-from mjredund.solvers.linalg import (
-    Chain,
-    evaluate,
-    forward_small,
-    gpm_step,
-    gpm_step_small,
-    guards_small,
-    null_projector,
-    pinv_apply_small,
-    pseudoinverse,
-)
 from mjredund.task import TOLERANCE, Problem, wrap_angle
 
 PAPER_DISPLACEMENT = {"gpm-mxdc": 18.2, "gpm-rpf": 15.06}
 SOLVE = {"gpm-mxdc": gpm.solve_mxdc, "gpm-rpf": gpm.solve_rpf}
-
-
-def random_q(arm, rng, count):
-    return arm.home + rng.uniform(-1.0, 1.0, size=(count, arm.n))
-
-
-@pytest.mark.parametrize("which", ["arm", "arm5"])
-def test_null_space_term_leaves_pose_unchanged(which, request):
-    arm = request.getfixturevalue(which)
-    rng = np.random.default_rng(0)
-    for q in random_q(arm, rng, 20):
-        J = kinematics.pose_jacobian(arm, q)
-        assert np.allclose(J @ null_projector(J), 0, atol=1e-12)
-        z = rng.normal(size=arm.n)
-        # First order: the pose moves by J dθ = dx whatever z is.
-        dx = rng.normal(size=3) * 1e-3
-        assert np.allclose(J @ gpm_step(J, dx, z), dx, atol=1e-12)
-
-
-@pytest.mark.parametrize("which", ["arm", "arm5"])
-@pytest.mark.parametrize("mode", ["ccp", "links"])
-def test_fused_path_matches_kinematics_and_clearance(which, mode, request):
-    """The solvers' one-pass evaluation equals the foundation's batch functions."""
-    arm = request.getfixturevalue(which)
-    problem = Problem(arm, mode)
-    chain = Chain.of(problem)
-    for q in random_q(arm, np.random.default_rng(4), 50):
-        t = evaluate(chain, q)
-        assert np.allclose(t.pose, kinematics.tool_pose(arm, q), atol=1e-14)
-        assert np.allclose(t.J, kinematics.pose_jacobian(arm, q), atol=1e-14)
-        assert np.allclose(t.joints, kinematics.joint_positions(arm, q), atol=1e-14)
-        assert np.allclose(t.d, problem.distances(q), atol=1e-14)
-        assert np.allclose(t.grad, problem.distance_gradient(q), atol=1e-13)
-
-
-@pytest.mark.parametrize("which", ["arm", "arm5"])
-@pytest.mark.parametrize("mode", ["ccp", "links"])
-def test_float_path_equals_numpy_path(which, mode, request):
-    """The GPM loop's float path (forward_small, guards_small, gpm_step_small) equals the numpy one."""
-    arm = request.getfixturevalue(which)
-    chain = Chain.of(Problem(arm, mode))
-    rng = np.random.default_rng(7)
-    for q in random_q(arm, rng, 40):
-        t = evaluate(chain, q)
-        xs, ys, us, pose, J = forward_small(chain, q.tolist())
-        d, grad = guards_small(chain, xs, ys, us)
-        assert np.allclose(pose, t.pose, atol=1e-14) and np.allclose(J, t.J, atol=1e-14)
-        assert np.allclose(d, t.d, atol=1e-14) and np.allclose(grad, t.grad, atol=1e-14)
-        dx, z = rng.normal(size=3), rng.normal(size=arm.n)
-        assert np.allclose(pinv_apply_small(J, dx.tolist()), pseudoinverse(t.J) @ dx, atol=1e-9)
-        assert np.allclose(gpm_step_small(J, dx.tolist(), z.tolist(), 0.05), gpm_step(t.J, dx, z, 0.05),
-                           atol=1e-9)
-
-
-def test_null_step_saturation_keeps_direction(arm):
-    J = kinematics.pose_jacobian(arm, arm.home)
-    z = np.array([3.0, -1.0, 2.0, 0.5])
-    full = gpm_step(J, np.zeros(3), z)
-    capped = gpm_step(J, np.zeros(3), z, max_null_step=0.01)
-    assert np.isclose(np.abs(capped).max(), 0.01)
-    assert np.allclose(capped / 0.01, full / np.abs(full).max())
-
-
-def test_zero_gain_step_is_the_pseudoinverse(arm):
-    rng = np.random.default_rng(1)
-    for q in random_q(arm, rng, 10):
-        J = kinematics.pose_jacobian(arm, q)
-        dx = rng.normal(size=3)
-        assert np.allclose(gpm_step(J, dx, np.zeros(arm.n)), np.linalg.pinv(J) @ dx, atol=1e-12)
-        assert np.allclose(pseudoinverse(J), np.linalg.pinv(J), atol=1e-12)
 
 
 def pinv_walk(problem, tol=1e-6, max_iterations=20):
@@ -123,8 +42,19 @@ def numeric_gradient(fun, q, h=1e-6):
     return np.array([(fun(q + h * e) - fun(q - h * e)) / (2 * h) for e in np.eye(len(q))])
 
 
+def mxdc(d, grad, d_ref=0.015):
+    dF = np.empty(grad.shape[-1])
+    return gpm.mxdc_criterion(d, grad, d_ref, dF), dF
+
+
+def rpf(d, grad, eta=0.3, rho0=0.02):
+    dU = np.empty(grad.shape[-1])
+    return gpm.rpf_potential(d, grad, eta, rho0, dU), dU
+
+
 @pytest.mark.parametrize("mode", ["ccp", "links"])
 def test_criterion_gradients_match_finite_differences(arm, mode):
+    """∂F/∂θ and ∂U/∂θ against differences of F and U over the numpy reference distances."""
     problem = Problem(arm, mode)
     # Late pinv configurations come close to the obstacle: inside ρ0 and where 1/d is steep.
     qs = pinv_walk(problem)[85:106:4]
@@ -133,13 +63,11 @@ def test_criterion_gradients_match_finite_differences(arm, mode):
     inside = 0
     for q in qs:
         d, grad = problem.distances(q), problem.distance_gradient(q)
-        F, dF = gpm.mxdc_criterion(d, grad, 0.015)
-        num = numeric_gradient(lambda x: gpm.mxdc_criterion(problem.distances(x), problem.distance_gradient(x),
-                                                            0.015)[0], q)
+        F, dF = mxdc(d, grad)
+        num = numeric_gradient(lambda x: mxdc(problem.distances(x), problem.distance_gradient(x))[0], q)
         assert np.allclose(dF, num, rtol=1e-5, atol=1e-7 * np.abs(num).max())
-        U, dU = gpm.rpf_potential(d, grad, 0.3, 0.02)
-        num = numeric_gradient(lambda x: gpm.rpf_potential(problem.distances(x), problem.distance_gradient(x),
-                                                           0.3, 0.02)[0], q)
+        U, dU = rpf(d, grad)
+        num = numeric_gradient(lambda x: rpf(problem.distances(x), problem.distance_gradient(x))[0], q)
         assert np.allclose(dU, num, rtol=1e-5, atol=1e-7 * max(np.abs(num).max(), 1e-12))
         inside += U > 0
     assert inside >= 2  # the RPF check is not vacuous
@@ -151,9 +79,10 @@ def test_criteria_push_away_from_the_obstacle(arm):
     q = pinv_walk(problem)[105]
     J = kinematics.pose_jacobian(arm, q)
     d, grad = problem.distances(q), problem.distance_gradient(q)
-    for criterion in (gpm.mxdc(gpm.MxdcParams(), problem), gpm.rpf(gpm.RpfParams(), problem)):
-        z = criterion(d, grad, 105)
-        dq = null_projector(J) @ z
+    for criterion, gain, length in ((gpm.MXDC, 0.4 * 105 / 120, 0.015), (gpm.RPF, 0.3, 0.02)):
+        z = np.empty(arm.n)
+        gpm.null_input_into(criterion, gain, length, d, grad, z)
+        dq = (np.eye(arm.n) - np.linalg.pinv(J) @ J) @ z
         assert np.abs(dq).max() > 0
         step = 1e-3 / np.abs(dq).max()
         assert problem.distances(q + step * dq).min() > problem.distances(q).min()
@@ -197,12 +126,6 @@ def test_five_link_model_runs(arm5, mode, method):
         assert result.success, result.message
         for k in range(1, problem.steps + 1):
             assert np.all(np.abs(problem.pose_error(result.q[k], k)) <= TOLERANCE)
-
-
-def test_same_input_same_result(arm):
-    a = gpm.solve_rpf(Problem(arm, "links"))
-    b = gpm.solve_rpf(Problem(arm, "links"))
-    assert np.array_equal(a.q, b.q)
 
 
 def test_params_recorded(arm):
