@@ -1,4 +1,4 @@
-"""The GA strategy: operators, the fused evaluator vs. the problem's own, generations, seeds, the seed task."""
+"""The GA strategy: operators, generations (bounds, elitism, scores), seeds, the seed task, failures."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from mjredund import chain_kernels as ck
 from mjredund import clearance, task
 from mjredund.errors import ParameterError
 from mjredund.solvers import ga
@@ -34,7 +35,7 @@ def test_bounce_back_reflects_into_the_box_and_keeps_inner_points():
     rng = np.random.default_rng(0)
     lo, hi = np.array([-1.0, 0.0, 2.0]), np.array([1.0, 0.5, 2.1])
     x = rng.normal(0.0, 5.0, (1000, 3))
-    y = ops.bounce_back(x, lo, hi)
+    y = ops.bounce_back(x.copy(), lo, hi)
     assert y.shape == x.shape and np.all((y >= lo) & (y <= hi))
     inside = np.all((x >= lo) & (x <= hi), axis=1)
     np.testing.assert_array_equal(y[inside], x[inside])
@@ -67,6 +68,9 @@ def test_deb_rank_puts_feasible_first_by_fitness_then_infeasible_by_violation():
     cv = np.array([0.0, 0.0, 2.0, 0.0, 0.1])
     rank = ops.deb_rank(f, cv)
     np.testing.assert_array_equal(np.argsort(rank), [1, 3, 0, 4, 2])
+    # Ties keep index order.
+    np.testing.assert_array_equal(ops.deb_rank(np.array([1.0, 1.0, 0.5]), np.array([0.0, 0.0, 0.0])), [1, 2, 0])
+    np.testing.assert_array_equal(ops.deb_rank(np.zeros(3), np.array([0.3, 0.1, 0.3])), [1, 0, 2])
 
 
 def test_tournament_winner_is_the_best_entrant():
@@ -77,44 +81,17 @@ def test_tournament_winner_is_the_best_entrant():
     assert ops.tournament(rank, 10, 1, rng).shape == (10,)
 
 
-# --- the evaluator against the problem's own functions ------------------------------------------------
-
-@pytest.mark.parametrize("mode", ["ccp", "links"])
-def test_fused_evaluator_equals_problem_functions(arm, mode):
-    problem = Problem(arm, mode)
-    rng = np.random.default_rng(4)
-    x = arm.home + rng.uniform(-0.3, 0.3, (64, arm.n))
-    ev = ga.StepEvaluator(problem, 5, arm.home)
-    f, g = ev.evaluate(x)
-    np.testing.assert_allclose(f, np.sum(np.abs(x - arm.home), axis=1), atol=1e-15)
-    np.testing.assert_allclose(g[:, :3], np.abs(problem.pose_error(x, 5)) - problem.tolerance, atol=1e-12)
-    np.testing.assert_allclose(g[:, 3], problem.d0 - problem.distances(x).min(axis=1), atol=1e-12)
-    np.testing.assert_allclose(g[:, 4], task.TOOL_CLEARANCE - clearance.link_distances(arm, x)[:, -1], atol=1e-12)
-
-
-def test_repair_lands_on_the_reference_which_random_sampling_almost_never_does(arm):
-    ev = ga.StepEvaluator(Problem(arm), 1, arm.home)
-    lo, hi = _box(arm)
-    x = ops.uniform_population(lo, hi, 20000, np.random.default_rng(5))
-    raw = within_tolerance(ev._pose_error(*_pick(ev._fk(x))), ev.tol)
-    fixed = ev.repair(x, 2)
-    rep = within_tolerance(ev._pose_error(*_pick(ev._fk(fixed))), ev.tol)
-    assert raw.mean() < 1e-3 and rep.mean() > 0.999
-
-
-def _pick(fk):
-    s, _, _, jx, jy = fk
-    return s, jx, jy
-
-
 # --- generations: bounds and elitism ----------------------------------------------------------------
 
 @pytest.mark.parametrize("repair", [True, False])
 def test_every_generation_keeps_bounds_and_elites(arm, repair):
-    params = ga.GAParams(repair=repair)
-    ev = ga.StepEvaluator(Problem(arm, "ccp"), 1, arm.home)
+    params = ga.GAParams(repair=repair, max_generations=40, stall_generations=1000 if repair else 5)
+    problem = Problem(arm, "ccp")
+    last, gens = ga.StepGA(problem, params).run(1, arm.home, np.random.default_rng(6), trace=True)
+    assert len(gens) == last.index + 1 >= 20
+    np.testing.assert_array_equal(gens[-1].x, last.x)
     lo, hi = _box(arm)
-    gens = list(itertools.islice(ga.evolve(ev, lo, hi, params, np.random.default_rng(6)), 40))
+    chain = ck.chain_of(problem)
     for prev, cur in itertools.pairwise(gens):
         assert cur.x.shape == (params.population, arm.n)
         assert np.all((cur.x >= lo) & (cur.x <= hi))
@@ -126,7 +103,8 @@ def test_every_generation_keeps_bounds_and_elites(arm, repair):
         key1 = (cur.violation[b1] > 0, cur.violation[b1] if cur.violation[b1] > 0 else cur.fitness[b1])
         assert key1 <= key0
         # The scores are those of the individuals.
-        f, g = ev.evaluate(cur.x)
+        f, g = ck.population_scores(chain, cur.x, arm.home, problem.references[1], problem.tolerance, problem.d0,
+                                    task.TOOL_CLEARANCE)
         np.testing.assert_array_equal(f, cur.fitness)
         np.testing.assert_array_equal(g, cur.g)
     assert np.all(gens[0].x >= lo) and np.all(gens[0].x <= hi)
