@@ -2,7 +2,9 @@
 """Benchmark table on one core: per-step solve time of every method, full-circle time of ga and optimal,
 batch-FK throughput, rollout realtime factor and render frame rate, measured side by side in one run.
 
-Prints the figures against the goals of issue 6 and asserts nothing; `--json PATH` writes them.
+Every step time is also given as a multiple of one MuJoCo call (``mj_kinematics`` + ``mj_comPos`` +
+``mj_jacSite`` on the same model, timed in the same run), a unit that travels between machines. Prints
+the figures against the goals and asserts nothing; `--json PATH` writes them.
 """
 
 import os
@@ -16,21 +18,21 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
-
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mjredund import kinematics, simulate  # noqa: E402
 from mjredund.errors import MjRedundError  # noqa: E402
+from mjredund.files import write_json  # noqa: E402
 from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
-from mjredund.results import write_json  # noqa: E402
-from mjredund.solvers import METHODS, Problem, get_solver  # noqa: E402
+from mjredund.solvers import METHODS, get_solver  # noqa: E402
 from mjredund.solvers.ejm import EjmParams  # noqa: E402
 from mjredund.table import markdown_table, text_table, write_readme_block  # noqa: E402
+from mjredund.task import Problem  # noqa: E402
 from mjredund.verify import verify_rollout  # noqa: E402
 
-# Issue 6's goals on these machines [s].
-STEP_GOAL = {"gpm-mxdc": 50e-6, "gpm-rpf": 50e-6, "ejm": 200e-6, "ga": 4e-3}
+# The goals on these machines [s], per step (median) and per full circle.
+STEP_GOAL = {"gpm-mxdc": 10e-6, "gpm-rpf": 10e-6, "ejm": 20e-6, "ejm/newton": 40e-6, "ga": 1e-3}
 CIRCLE_GOAL = {"ga": 0.5, "optimal": 5.0}
 
 
@@ -42,6 +44,22 @@ def best_of(fn, repeats: int) -> float:
         fn()
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def mj_call_time(arm, calls: int = 2000, repeats: int = 7) -> float:
+    """One ``mj_kinematics`` + ``mj_comPos`` + ``mj_jacSite`` (the tool site) call on the arm's model [s],
+    the best of ``repeats`` batches of ``calls``."""
+    model, data = arm.model, arm.make_data()
+    jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
+    site = arm.ee_site_id
+
+    def batch():
+        for _ in range(calls):
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)
+            mujoco.mj_jacSite(model, data, jacp, jacr, site)
+
+    return best_of(batch, repeats) / calls
 
 
 # Variants worth timing beside the defaults: (label, method, params).
@@ -88,6 +106,9 @@ def main(argv=None) -> int:
 
     print(f"solving every method {args.repeats}× ({args.clearance} mode)…", file=sys.stderr, flush=True)
     methods, paths = bench_methods(problem, args.repeats, args.seed)
+    mj_call = mj_call_time(arm)
+    for f in methods.values():
+        f["step_median_mj_calls"] = f["step_median_s"] / mj_call
     q = np.random.default_rng(0).uniform(-np.pi, np.pi, (10_000, arm.n))
     fk = best_of(lambda: kinematics.tool_pose(arm, q), 50)
 
@@ -108,13 +129,15 @@ def main(argv=None) -> int:
 
     rows = []
     for m, f in methods.items():
-        goal_step = STEP_GOAL.get(m.split("/")[0])
+        goal_step = STEP_GOAL.get(m)
         goal_circle = CIRCLE_GOAL.get(m)
-        rows.append([m, round(f["step_median_s"] * 1e6, 1), round(f["step_p95_s"] * 1e6, 1),
-                     round(goal_step * 1e6) if goal_step else None, round(f["circle_s"], 3), goal_circle,
+        rows.append([m, round(f["step_median_s"] * 1e6, 1), round(f["step_median_mj_calls"], 1),
+                     round(f["step_p95_s"] * 1e6, 1), round(goal_step * 1e6) if goal_step else None,
+                     round(f["circle_s"], 3), goal_circle,
                      (goal_step is None or f["step_median_s"] <= goal_step)
                      and (goal_circle is None or f["circle_s"] <= goal_circle)])
-    method_headers = ["method", "step median µs", "step p95 µs", "goal µs", "circle s", "goal s", "meets"]
+    method_headers = ["method", "step median µs", "× mj call", "step p95 µs", "goal µs", "circle s", "goal s",
+                      "meets"]
     figure_headers = ["figure", "value", "goal", "meets"]
     figures = [
         ["batch FK, 10 000 configurations [ms]", round(fk * 1e3, 3), 2, fk <= 2e-3],
@@ -122,6 +145,7 @@ def main(argv=None) -> int:
         ["render, 640×480 complete frames [fps]", None if fps is None else round(fps, 1), 60,
          None if fps is None else fps >= 60],
     ]
+    print(f"one mj_kinematics + mj_comPos + mj_jacSite call: {mj_call * 1e6:.2f} µs")
     print(text_table(method_headers, rows))
     print()
     print(text_table(figure_headers, figures))
@@ -131,7 +155,8 @@ def main(argv=None) -> int:
                 f"--readme` rewrites this.)")
         write_readme_block(Path(__file__).resolve().parents[1] / "README.md", "bench", body)
     if args.json:
-        write_json(args.json, {"methods": methods, "fk_batch_10000_s": fk, "rollout_realtime_factor": rtf,
+        write_json(args.json, {"methods": methods, "mj_call_s": mj_call, "fk_batch_10000_s": fk,
+                               "rollout_realtime_factor": rtf,
                                "render_fps": fps, "clearance_mode": args.clearance, "repeats": args.repeats})
         print(f"wrote {args.json}")
     return 0

@@ -18,6 +18,9 @@ from numba import njit
 # Every kernel: cached on disk; a division by zero gives inf/nan as numpy does (no exception check in
 # the inner loops, which costs ×3–×10 on these small loops).
 compiled = njit(cache=True, error_model="numpy")
+# The building blocks are inlined into the loops that call them: an out-of-line call that passes arrays
+# counts a reference to each (an atomic add and subtract per array), which costs more than most blocks compute.
+block = njit(cache=True, error_model="numpy", inline="always")
 
 
 class Chain(NamedTuple):
@@ -105,21 +108,21 @@ def work(chain):
 
 # --- kinematics -------------------------------------------------------------------------------------
 
-@compiled
+@block
 def forward_into(chain, q, w):
     """Joint positions, link directions, tool pose ``(x, y, φ)`` (φ unwrapped) and J at ``q``."""
-    P, J = w.P, w.J
-    n = len(chain.lengths)
-    x, y, s = chain.base[0], chain.base[1], chain.base[2]
+    P, J, cs, ss, pose, lengths, base = w.P, w.J, w.cs, w.ss, w.pose, chain.lengths, chain.base
+    n = len(lengths)
+    x, y, s = base[0], base[1], base[2]
     P[0, 0], P[0, 1] = x, y
     for i in range(n):
         s += q[i]
         c, sn = math.cos(s), math.sin(s)
-        w.cs[i], w.ss[i] = c, sn
-        x += chain.lengths[i] * c
-        y += chain.lengths[i] * sn
+        cs[i], ss[i] = c, sn
+        x += lengths[i] * c
+        y += lengths[i] * sn
         P[i + 1, 0], P[i + 1, 1] = x, y
-    w.pose[0], w.pose[1], w.pose[2] = x, y, s
+    pose[0], pose[1], pose[2] = x, y, s
     for i in range(n):
         # The tip turns about joint i: velocity ⊥ to the lever arm tip − P_i.
         J[0, i] = P[i, 1] - y
@@ -127,7 +130,7 @@ def forward_into(chain, q, w):
         J[2, i] = 1.0
 
 
-@compiled
+@block
 def pose_error_into(pose, ref, err):
     """``pose − ref`` with the angle folded into [−π, π) (task.pose_error)."""
     err[0] = pose[0] - ref[0]
@@ -145,7 +148,7 @@ def forward(chain, q):
 
 # --- guarded distances --------------------------------------------------------------------------------
 
-@compiled
+@block
 def _offset(P, cs, ss, b, start, end, cx, cy):
     """Clipped offset along link ``b`` of its capsule axis point closest to ``(cx, cy)``, and whether
     the unclipped one lies strictly inside ``(start, end)``. (Arrays and scalars only: a call that
@@ -154,7 +157,7 @@ def _offset(P, cs, ss, b, start, end, cx, cy):
     return min(max(t0, start), end), start < t0 < end
 
 
-@compiled
+@block
 def guard_distances_into(chain, w):
     """The guarded distances ``w.d`` ``(g,)`` [m] after :func:`forward_into`; returns their minimum."""
     cx, cy = chain.centre[0], chain.centre[1]
@@ -169,52 +172,62 @@ def guard_distances_into(chain, w):
     return low
 
 
-@compiled
+@block
 def guards_into(chain, w, hessian):
     """Guarded distances ``w.d``, their gradient ``w.grad`` ``(g, n)`` and, if ``hessian``, ``w.hess``
-    ``(g, n, n)`` after :func:`forward_into`; returns the smallest distance.
+    ``(g, n, n)`` after :func:`forward_into`; returns the smallest distance (see :func:`_guards`)."""
+    return _guards(chain, w.P, w.cs, w.ss, w.d, w.grad, w.hess, hessian)
+
+
+@block
+def _guards(chain, P, cs, ss, d, grad, hess, hessian):
+    """:func:`guards_into` on the arrays themselves: a call that passes a Work copies and counts
+    references of all its arrays, which costs more than this computes.
 
     Joint i moves guard j iff i ≤ its link b: ∂p/∂q_i = perp(p − P_i), ∂d/∂q_i = u · perp(p − P_i) with
     u the unit vector from the centre (in links mode the closest point may be held fixed: envelope
     theorem). Hessian: a fixed point (CCP, clipped capsule end) has ∂²p/∂q_i∂q_k = −(p − P_max(i,k));
     an interior closest point makes d = σ (c − P_b)·n_b − R, ∂²d/∂q_i∂q_k = σ cross(c − P_min(i,k), u_b).
     """
-    P, cs, ss = w.P, w.cs, w.ss
     n = len(cs)
-    cx, cy = chain.centre[0], chain.centre[1]
+    # Tuple members taken once: each access inside a loop would count a reference.
+    links, offsets, radius, start, end = (chain.guard_links, chain.guard_offsets, chain.guard_radius,
+                                          chain.cap_start, chain.cap_end)
+    fixed, cx, cy = chain.fixed_guards, chain.centre[0], chain.centre[1]
     low = np.inf
-    for j in range(len(chain.guard_links)):
-        b = chain.guard_links[j]
+    for j in range(len(links)):
+        b = links[j]
         ux, uy = cs[b], ss[b]
-        t, interior = chain.guard_offsets[j], False
-        if not chain.fixed_guards:
-            t, interior = _offset(P, cs, ss, b, chain.cap_start[j], chain.cap_end[j], cx, cy)
+        t, interior = offsets[j], False
+        if not fixed:
+            t, interior = _offset(P, cs, ss, b, start[j], end[j], cx, cy)
         px, py = P[b, 0] + t * ux, P[b, 1] + t * uy
         rho = math.hypot(px - cx, py - cy)
         wx, wy = (px - cx) / rho, (py - cy) / rho
-        w.d[j] = rho - chain.guard_radius[j]
-        low = min(low, w.d[j])
+        d[j] = rho - radius[j]
+        low = min(low, d[j])
         for i in range(n):
-            w.grad[j, i] = (px - P[i, 0]) * wy - (py - P[i, 1]) * wx if i <= b else 0.0
+            grad[j, i] = (px - P[i, 0]) * wy - (py - P[i, 1]) * wx if i <= b else 0.0
         if not hessian:
             continue
-        sigma = 1.0 if ux * (cy - P[b, 1]) - uy * (cx - P[b, 0]) > 0 else -1.0
-        for i in range(n):
-            for k in range(n):
-                if i > b or k > b:
-                    w.hess[j, i, k] = 0.0
-                elif interior:
+        # Only joints 0..b move the guard: the rest of hess[j] stays at the zeros Work starts with.
+        if interior:
+            sigma = 1.0 if ux * (cy - P[b, 1]) - uy * (cx - P[b, 0]) > 0 else -1.0
+            for i in range(b + 1):
+                for k in range(b + 1):
                     m = min(i, k)
-                    w.hess[j, i, k] = sigma * ((cx - P[m, 0]) * uy - (cy - P[m, 1]) * ux)
-                else:
+                    hess[j, i, k] = sigma * ((cx - P[m, 0]) * uy - (cy - P[m, 1]) * ux)
+        else:
+            for i in range(b + 1):
+                for k in range(b + 1):
                     m = max(i, k)
                     aa = (px - P[i, 0]) * (px - P[k, 0]) + (py - P[i, 1]) * (py - P[k, 1])
                     aw = (px - P[m, 0]) * wx + (py - P[m, 1]) * wy
-                    w.hess[j, i, k] = (aa - w.grad[j, i] * w.grad[j, k]) / rho - aw
+                    hess[j, i, k] = (aa - grad[j, i] * grad[j, k]) / rho - aw
     return low
 
 
-@compiled
+@block
 def tool_distance_into(chain, w):
     """Surface distance of the tool capsule (last link) to the obstacle [m] after :func:`forward_into`."""
     b = len(chain.lengths) - 1
@@ -233,24 +246,25 @@ def guards(chain, q, hessian):
     return w.d, w.grad, w.hess, tool_distance_into(chain, w)
 
 
-@compiled
-def objective_into(w, hessian):
+@block
+def objective_into(chain, w, hessian):
     """g = Σ 1/d over the guards [1/m], ``w.dg`` = ∂g/∂θ and, if ``hessian``, ``w.H`` = ∂²g/∂θ²
     (∂²(1/d) = 2 ∇d ∇dᵀ / d³ − ∇²d / d²), after :func:`guards_into`."""
-    n = len(w.dg)
-    w.dg[:] = 0.0
-    w.H[:] = 0.0
+    d, grad, hess, dg, H, links = w.d, w.grad, w.hess, w.dg, w.H, chain.guard_links
+    dg[:] = 0.0
+    H[:] = 0.0
     total = 0.0
-    for j in range(len(w.d)):
-        inv2 = 1.0 / (w.d[j] * w.d[j])
-        two3 = 2.0 * inv2 / w.d[j]
-        total += 1.0 / w.d[j]
-        for i in range(n):
-            w.dg[i] -= inv2 * w.grad[j, i]
+    for j in range(len(d)):
+        m = links[j] + 1  # joints 0..b move guard j
+        inv2 = 1.0 / (d[j] * d[j])
+        two3 = 2.0 * inv2 / d[j]
+        total += 1.0 / d[j]
+        for i in range(m):
+            dg[i] -= inv2 * grad[j, i]
         if hessian:
-            for i in range(n):
-                for k in range(n):
-                    w.H[i, k] += two3 * w.grad[j, i] * w.grad[j, k] - inv2 * w.hess[j, i, k]
+            for i in range(m):
+                for k in range(m):
+                    H[i, k] += two3 * grad[j, i] * grad[j, k] - inv2 * hess[j, i, k]
     return total
 
 
@@ -260,12 +274,19 @@ def objective(chain, q):
     w = work(chain)
     forward_into(chain, q, w)
     guards_into(chain, w, True)
-    return objective_into(w, True), w.dg, w.H
+    return objective_into(chain, w, True), w.dg, w.H
+
+
+@block
+def axpy(a, x, y):
+    """``y += a·x`` in place (an array expression would allocate a temporary)."""
+    for i in range(len(y)):
+        y[i] += a * x[i]
 
 
 # --- Jacobian algebra ---------------------------------------------------------------------------------
 
-@compiled
+@block
 def pinv_apply_into(J, v, damping, out):
     """``out = Jᵀ (J Jᵀ + damping·I)⁻¹ v`` for a 3-row J: ``J⁺ v`` (eq. 5) when damping is 0, by
     Cramer's rule on the symmetric 3 × 3 ``J Jᵀ``."""
@@ -300,7 +321,7 @@ def pinv_apply(J, v):
     return out
 
 
-@compiled
+@block
 def gpm_step_into(J, dx, z, max_null_step, out, scratch):
     """Eq. 8: ``out = J⁺ dx + (I − J⁺J) z`` [rad]; ``dx`` ``(3,)`` pose change, ``z`` ``(n,)`` [rad].
 
@@ -331,14 +352,14 @@ def gpm_step(J, dx, z, max_null_step):
     return out
 
 
-@compiled
+@block
 def _cross_row(out, row, a0, a1, a2, b0, b1, b2):
     out[row, 0] = a1 * b2 - a2 * b1
     out[row, 1] = a2 * b0 - a0 * b2
     out[row, 2] = a0 * b1 - a1 * b0
 
 
-@compiled
+@block
 def null_basis_into(J, adj, N):
     """Eq. 17 for m = 3: ``N = det(J_a) [J_a⁻¹ J_b; −I_r]`` = ``[adj(J_a) J_b; −det(J_a) I_r]`` ``(n, r)``,
     J = (J_a J_b), J_a its first 3 columns; ``adj`` (3, 3) receives adj(J_a). Returns det(J_a).
@@ -367,7 +388,7 @@ def null_basis(J):
     return N
 
 
-@compiled
+@block
 def null_basis_derivative_into(J, P, adj, dN):
     """∂N/∂q_k of eq. 17 for a planar chain, ``dN`` ``(n, n, r)`` (k first), after :func:`null_basis_into`.
 
@@ -376,34 +397,28 @@ def null_basis_derivative_into(J, P, adj, dN):
     """
     n = J.shape[1]
     tx, ty = P[n, 0], P[n, 1]
-    dadj = np.empty((3, 3))
+    a0, a1, a2 = J[0, 0], J[1, 0], J[2, 0]
+    b0, b1, b2 = J[0, 1], J[1, 1], J[2, 1]
+    c0, c1, c2 = J[0, 2], J[1, 2], J[2, 2]
     for k in range(n):
         m1, m2 = max(1, k), max(2, k)
         da0, da1 = P[k, 0] - tx, P[k, 1] - ty
         db0, db1 = P[m1, 0] - tx, P[m1, 1] - ty
         dc0, dc1 = P[m2, 0] - tx, P[m2, 1] - ty
-        a0, a1, a2 = J[0, 0], J[1, 0], J[2, 0]
-        b0, b1, b2 = J[0, 1], J[1, 1], J[2, 1]
-        c0, c1, c2 = J[0, 2], J[1, 2], J[2, 2]
-        # d(b×c) = db×c + b×dc with db = (db0, db1, 0), and cyclically.
-        dadj[0, 0] = db1 * c2 - b2 * dc1
-        dadj[0, 1] = -db0 * c2 + b2 * dc0
-        dadj[0, 2] = db0 * c1 - db1 * c0 + b0 * dc1 - b1 * dc0
-        dadj[1, 0] = dc1 * a2 - c2 * da1
-        dadj[1, 1] = -dc0 * a2 + c2 * da0
-        dadj[1, 2] = dc0 * a1 - dc1 * a0 + c0 * da1 - c1 * da0
-        dadj[2, 0] = da1 * b2 - a2 * db1
-        dadj[2, 1] = -da0 * b2 + a2 * db0
-        dadj[2, 2] = da0 * b1 - da1 * b0 + a0 * db1 - a1 * db0
+        # d(b×c) = db×c + b×dc with db = (db0, db1, 0), and cyclically: rows of d adj.
+        e00, e01, e02 = db1 * c2 - b2 * dc1, -db0 * c2 + b2 * dc0, db0 * c1 - db1 * c0 + b0 * dc1 - b1 * dc0
+        e10, e11, e12 = dc1 * a2 - c2 * da1, -dc0 * a2 + c2 * da0, dc0 * a1 - dc1 * a0 + c0 * da1 - c1 * da0
+        e20, e21, e22 = da1 * b2 - a2 * db1, -da0 * b2 + a2 * db0, da0 * b1 - da1 * b0 + a0 * db1 - a1 * db0
         ddet = (adj[0, 0] * da0 + adj[0, 1] * da1 + adj[1, 0] * db0 + adj[1, 1] * db1
                 + adj[2, 0] * dc0 + adj[2, 1] * dc1)
         for jj in range(n - 3):
             col = 3 + jj
             m = max(col, k)
             dj0, dj1 = P[m, 0] - tx, P[m, 1] - ty
-            for i in range(3):
-                dN[k, i, jj] = (dadj[i, 0] * J[0, col] + dadj[i, 1] * J[1, col] + dadj[i, 2] * J[2, col]
-                                + adj[i, 0] * dj0 + adj[i, 1] * dj1)
+            x0, x1, x2 = J[0, col], J[1, col], J[2, col]
+            dN[k, 0, jj] = e00 * x0 + e01 * x1 + e02 * x2 + adj[0, 0] * dj0 + adj[0, 1] * dj1
+            dN[k, 1, jj] = e10 * x0 + e11 * x1 + e12 * x2 + adj[1, 0] * dj0 + adj[1, 1] * dj1
+            dN[k, 2, jj] = e20 * x0 + e21 * x1 + e22 * x2 + adj[2, 0] * dj0 + adj[2, 1] * dj1
             for ii in range(n - 3):
                 dN[k, 3 + ii, jj] = -ddet if ii == jj else 0.0
 
@@ -418,7 +433,7 @@ def null_basis_derivative(J, P):
     return dN
 
 
-@compiled
+@block
 def extended_into(chain, q, w):
     """Everything of eq. 15–17 at ``q``: pose, J, guards, g = Σ 1/d, N, f_c = Nᵀ ∂g/∂θ ``w.fc`` and
     J_ext = [J; ∂f_c/∂θ] ``w.Jx`` (eq. 16), ∂(Nᵀ ∇g)/∂θ_k = (∂N/∂θ_k)ᵀ ∇g + Nᵀ ∇²g e_k.
@@ -426,20 +441,23 @@ def extended_into(chain, q, w):
     n = len(q)
     forward_into(chain, q, w)
     low = guards_into(chain, w, True)
-    objective_into(w, True)
-    null_basis_into(w.J, w.adj, w.N)
-    null_basis_derivative_into(w.J, w.P, w.adj, w.dN)
-    w.Jx[:3] = w.J
+    objective_into(chain, w, True)
+    J, N, dN, dg, H, fc, Jx = w.J, w.N, w.dN, w.dg, w.H, w.fc, w.Jx
+    null_basis_into(J, w.adj, N)
+    null_basis_derivative_into(J, w.P, w.adj, dN)
+    for i in range(3):
+        for k in range(n):
+            Jx[i, k] = J[i, k]
     for jj in range(n - 3):
         acc = 0.0
         for i in range(n):
-            acc += w.N[i, jj] * w.dg[i]
-        w.fc[jj] = acc
+            acc += N[i, jj] * dg[i]
+        fc[jj] = acc
         for k in range(n):
             acc = 0.0
             for i in range(n):
-                acc += w.dN[k, i, jj] * w.dg[i] + w.N[i, jj] * w.H[i, k]
-            w.Jx[3 + jj, k] = acc
+                acc += dN[k, i, jj] * dg[i] + N[i, jj] * H[i, k]
+            Jx[3 + jj, k] = acc
     return low
 
 
@@ -451,7 +469,7 @@ def extended_system(chain, q):
     return w.pose, w.J, w.d, w.N, w.fc, w.Jx
 
 
-@compiled
+@block
 def transpose_step_into(A, e, rows, out, scratch):
     """One transpose-Jacobian step ``out = α Âᵀ ê`` for ``A δθ ≈ e`` (eq. 19 with eq. 18's K eliminated)
     on the first ``rows`` rows of ``A`` ``(≥ rows, n)``; ``scratch`` ``(≥ rows, n + 1)`` is overwritten.
@@ -499,7 +517,7 @@ def transpose_step(A, e, rows):
     return out
 
 
-@compiled
+@block
 def solve_into(A, b, out, scratch):
     """``out = A⁻¹ b`` for a small square A by Gaussian elimination with partial pivoting; False
     (``out`` undefined) where A is singular. ``scratch`` ``(≥ n, ≥ n + 1)`` is overwritten."""

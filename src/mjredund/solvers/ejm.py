@@ -147,7 +147,7 @@ def _finish_pose(chain, ref, q, tol, max_iterations, w):
         if max(abs(w.err[0]), abs(w.err[1]), abs(w.err[2])) <= tol:
             return extra
         ck.pinv_apply_into(w.J, w.err, 0.0, w.dq)
-        q -= w.dq
+        ck.axpy(-1.0, w.dq, q)
     return max_iterations
 
 
@@ -166,36 +166,44 @@ def transpose_reference(chain, ref, prev, tolerance, transpose_iterations, max_r
     """
     n = len(prev)
     w = ck.work(chain)
+    J, Jx, err, rhs, dq, fc, scratch = w.J, w.Jx, w.err, w.rhs, w.dq, w.fc, w.mat
     q = prev.copy()
-    rows, full_its, it = n, 0, 0
+    full_its = 0
+    # With the f_c row.
     while True:
-        if rows == n:
-            if ck.extended_into(chain, q, w) <= 0:
-                return q, it, INSIDE, full_its
-        else:
-            ck.forward_into(chain, q, w)
-            w.Jx[:3] = w.J
-        ck.pose_error_into(w.pose, ref, w.err)
-        if abs(w.err[0]) <= tolerance[0] and abs(w.err[1]) <= tolerance[1] and abs(w.err[2]) <= tolerance[2]:
+        if ck.extended_into(chain, q, w) <= 0:
+            return q, full_its, INSIDE, full_its
+        ck.pose_error_into(w.pose, ref, err)
+        if abs(err[0]) <= tolerance[0] and abs(err[1]) <= tolerance[1] and abs(err[2]) <= tolerance[2]:
+            return q, full_its + _finish_pose(chain, ref, q, tol, max_iterations, w), DONE, full_its
+        if full_its >= transpose_iterations:
+            break
+        for i in range(3):
+            rhs[i] = -err[i]
+        for i in range(3, n):
+            rhs[i] = -fc[i - 3]
+        ck.transpose_step_into(Jx, rhs, n, dq, scratch)
+        far = False
+        for i in range(n):
+            far = far or abs(q[i] + dq[i] - prev[i]) > max_reference_move
+        if far:
+            break
+        ck.axpy(1.0, dq, q)
+        full_its += 1
+    # The pose rows alone (m = 3 for a planar chain).
+    it = full_its
+    while True:
+        ck.forward_into(chain, q, w)
+        ck.pose_error_into(w.pose, ref, err)
+        if abs(err[0]) <= tolerance[0] and abs(err[1]) <= tolerance[1] and abs(err[2]) <= tolerance[2]:
             break
         if it - full_its >= transpose_iterations:
             return q, it, MISSED, full_its
         for i in range(3):
-            w.rhs[i] = -w.err[i]
-        for i in range(3, rows):
-            w.rhs[i] = -w.fc[i - 3]
-        ck.transpose_step_into(w.Jx, w.rhs, rows, w.dq, w.mat)
-        if rows == n:
-            far = False
-            for i in range(n):
-                far = far or abs(q[i] + w.dq[i] - prev[i]) > max_reference_move
-            if full_its >= transpose_iterations or far:
-                rows = 3  # the pose rows (m = 3 for a planar chain)
-                continue
-        q += w.dq
+            rhs[i] = -err[i]
+        ck.transpose_step_into(J, rhs, 3, dq, scratch)
+        ck.axpy(1.0, dq, q)
         it += 1
-        if rows == n:
-            full_its += 1
     return q, it + _finish_pose(chain, ref, q, tol, max_iterations, w), DONE, full_its
 
 
@@ -222,7 +230,7 @@ def _newton_or_descent_into(w):
     w.rhs[:3] = w.err
     w.rhs[3:] = w.fc
     if ck.solve_into(w.Jx, w.rhs, w.dq, w.mat):
-        w.dq[:] = -w.dq
+        ck.axpy(-2.0, w.dq, w.dq)
         # Self-motion coordinates a of dq (N has full column rank): descent iff f_cᵀ a < 0.
         a = np.empty(r)
         if ck.solve_into(w.N.T @ w.N, w.N.T @ w.dq, a, w.mat) and np.dot(w.fc, a) <= 0:
@@ -257,14 +265,16 @@ def newton_reference(chain, ref, prev, before, has_before, tol, step_tol, max_it
         _newton_or_descent_into(w)
         size = np.abs(w.dq).max()
         if size > max_iteration_step:
-            w.dq[:] *= max_iteration_step / size
-        reach = _reach(q - prev, w.dq, max_reference_move)
+            ck.axpy(max_iteration_step / size - 1.0, w.dq, w.dq)
+        for i in range(n):
+            w.vec2[i] = q[i] - prev[i]
+        reach = _reach(w.vec2, w.dq, max_reference_move)
         if reach < 1.0:
             # The motion budget of this reference is spent: go to its edge, land on the pose
             # without self-motion, and pursue f_c = 0 again at the next reference.
-            q += reach * w.dq
+            ck.axpy(reach, w.dq, q)
             return q, it + _finish_pose(chain, ref, q, tol, max_iterations, w), DONE, False
-        q += w.dq
+        ck.axpy(1.0, w.dq, q)
         # Newton converges quadratically: after a step ≤ step_tol the iterate is ~step_tol² from
         # f_c = 0 (in rad); the pose is checked as it is.
         if size <= step_tol:

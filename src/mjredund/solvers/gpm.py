@@ -137,16 +137,16 @@ def reference_step(chain, ref, q_prev, criterion, gain, length, tol, max_iterati
         return q, 0, low
     null_input_into(criterion, gain, length, w.d, w.grad, w.vec)
     ck.pose_error_into(w.pose, ref, w.err)
-    w.err[:] = -w.err  # dx = x_d − x: against the pose reached, so errors do not accumulate
+    ck.axpy(-2.0, w.err, w.err)  # dx = x_d − x: against the pose reached, so errors do not accumulate
     ck.gpm_step_into(w.J, w.err, w.vec, max_null_step, w.dq, w.vec2)
-    q += w.dq
+    ck.axpy(1.0, w.dq, q)
     for it in range(1, max_iterations + 1):
         ck.forward_into(chain, q, w)
         ck.pose_error_into(w.pose, ref, w.err)
         if max(abs(w.err[0]), abs(w.err[1]), abs(w.err[2])) <= tol or it == max_iterations:
             return q, it, low
         ck.pinv_apply_into(w.J, w.err, 0.0, w.dq)
-        q -= w.dq
+        ck.axpy(-1.0, w.dq, q)
     return q, max_iterations, low
 
 
