@@ -4,8 +4,11 @@
 # ``s_i = base_yaw + q_0 + … + q_i`` and direction ``(cs[i], ss[i])``; ``P`` ``(n + 1, 2)`` [m] holds
 # joints 1..n and the tool tip; ``J`` ``(3, n)`` is ∂(x, y, φ)/∂q; r = n − 3 is the redundancy.
 # kinematics.py and clearance.py are the numpy reference these kernels are tested against.
-# Functions named ``*_into`` write into the arrays they are given (the solvers' loops allocate a
-# :class:`Work` once per reference); the others allocate their results (for callers outside numba).
+# Functions named ``*_into`` take plain arrays and write into those they are given: the solvers' loops
+# allocate a :class:`Work` once per reference and unpack it, and the Chain, before they loop. (Numba
+# counts a reference, an atomic add and subtract, each time an array is taken out of a tuple inside a
+# loop; with a dozen arrays per block that costs more than the arithmetic.) The functions without the
+# suffix take the Chain, allocate their results, and serve callers outside numba.
 
 from __future__ import annotations
 
@@ -16,11 +19,9 @@ import numpy as np
 from numba import njit
 
 # Every kernel: cached on disk; a division by zero gives inf/nan as numpy does (no exception check in
-# the inner loops, which costs ×3–×10 on these small loops).
+# the inner loops, which costs ×3–×10 on these small loops). Numba's cache does not notice a change in
+# a callee's module: after editing this file, remove the stale ``*.nbi``/``*.nbc`` of the solvers too.
 compiled = njit(cache=True, error_model="numpy")
-# The building blocks are inlined into the loops that call them: an out-of-line call that passes arrays
-# counts a reference to each (an atomic add and subtract per array), which costs more than most blocks compute.
-block = njit(cache=True, error_model="numpy", inline="always")
 
 
 class Chain(NamedTuple):
@@ -108,10 +109,9 @@ def work(chain):
 
 # --- kinematics -------------------------------------------------------------------------------------
 
-@block
-def forward_into(chain, q, w):
+@compiled
+def forward_into(lengths, base, q, P, cs, ss, pose, J):
     """Joint positions, link directions, tool pose ``(x, y, φ)`` (φ unwrapped) and J at ``q``."""
-    P, J, cs, ss, pose, lengths, base = w.P, w.J, w.cs, w.ss, w.pose, chain.lengths, chain.base
     n = len(lengths)
     x, y, s = base[0], base[1], base[2]
     P[0, 0], P[0, 1] = x, y
@@ -130,7 +130,7 @@ def forward_into(chain, q, w):
         J[2, i] = 1.0
 
 
-@block
+@compiled
 def pose_error_into(pose, ref, err):
     """``pose − ref`` with the angle folded into [−π, π) (task.pose_error)."""
     err[0] = pose[0] - ref[0]
@@ -142,65 +142,61 @@ def pose_error_into(pose, ref, err):
 def forward(chain, q):
     """Joints ``(n + 1, 2)`` [m], link cos and sin ``(n,)``, pose ``(3,)`` and J ``(3, n)`` at ``q``."""
     w = work(chain)
-    forward_into(chain, q, w)
+    forward_into(chain.lengths, chain.base, q, w.P, w.cs, w.ss, w.pose, w.J)
     return w.P, w.cs, w.ss, w.pose, w.J
 
 
 # --- guarded distances --------------------------------------------------------------------------------
 
-@block
-def _offset(P, cs, ss, b, start, end, cx, cy):
-    """Clipped offset along link ``b`` of its capsule axis point closest to ``(cx, cy)``, and whether
-    the unclipped one lies strictly inside ``(start, end)``. (Arrays and scalars only: a call that
-    passes the Chain or the Work tuple copies every array in them.)"""
-    t0 = (cx - P[b, 0]) * cs[b] + (cy - P[b, 1]) * ss[b]
+@compiled
+def guard_set(chain):
+    """The arrays the guard kernels take, (links, offsets, fixed, radius, start, end, centre): the Chain's
+    guard_* and cap_* fields and the obstacle centre, to unpack once before a loop."""
+    return (chain.guard_links, chain.guard_offsets, chain.fixed_guards, chain.guard_radius, chain.cap_start,
+            chain.cap_end, chain.centre)
+
+
+@compiled
+def _offset(px, py, ux, uy, start, end, cx, cy):
+    """Clipped offset along a link from joint ``(px, py)`` in direction ``(ux, uy)`` of its capsule axis
+    point closest to ``(cx, cy)``, and whether the unclipped one lies strictly inside ``(start, end)``."""
+    t0 = (cx - px) * ux + (cy - py) * uy
     return min(max(t0, start), end), start < t0 < end
 
 
-@block
-def guard_distances_into(chain, w):
-    """The guarded distances ``w.d`` ``(g,)`` [m] after :func:`forward_into`; returns their minimum."""
-    cx, cy = chain.centre[0], chain.centre[1]
+@compiled
+def guard_distances_into(links, offsets, fixed, radius, start, end, centre, P, cs, ss, d):
+    """The guarded distances ``d`` ``(g,)`` [m] after :func:`forward_into`; returns their minimum."""
+    cx, cy = centre[0], centre[1]
     low = np.inf
-    for j in range(len(chain.guard_links)):
-        b = chain.guard_links[j]
-        t = chain.guard_offsets[j] if chain.fixed_guards else _offset(
-            w.P, w.cs, w.ss, b, chain.cap_start[j], chain.cap_end[j], cx, cy)[0]
-        d = math.hypot(w.P[b, 0] + t * w.cs[b] - cx, w.P[b, 1] + t * w.ss[b] - cy) - chain.guard_radius[j]
-        w.d[j] = d
-        low = min(low, d)
+    for j in range(len(links)):
+        b = links[j]
+        t = offsets[j] if fixed else _offset(P[b, 0], P[b, 1], cs[b], ss[b], start[j], end[j], cx, cy)[0]
+        d[j] = math.hypot(P[b, 0] + t * cs[b] - cx, P[b, 1] + t * ss[b] - cy) - radius[j]
+        low = min(low, d[j])
     return low
 
 
-@block
-def guards_into(chain, w, hessian):
-    """Guarded distances ``w.d``, their gradient ``w.grad`` ``(g, n)`` and, if ``hessian``, ``w.hess``
-    ``(g, n, n)`` after :func:`forward_into`; returns the smallest distance (see :func:`_guards`)."""
-    return _guards(chain, w.P, w.cs, w.ss, w.d, w.grad, w.hess, hessian)
-
-
-@block
-def _guards(chain, P, cs, ss, d, grad, hess, hessian):
-    """:func:`guards_into` on the arrays themselves: a call that passes a Work copies and counts
-    references of all its arrays, which costs more than this computes.
+@compiled
+def guards_into(links, offsets, fixed, radius, start, end, centre, P, cs, ss, d, grad, hess, hessian):
+    """Guarded distances ``d``, their gradient ``grad`` ``(g, n)`` and, if ``hessian``, ``hess`` ``(g, n, n)``
+    after :func:`forward_into`; returns the smallest distance.
 
     Joint i moves guard j iff i ≤ its link b: ∂p/∂q_i = perp(p − P_i), ∂d/∂q_i = u · perp(p − P_i) with
     u the unit vector from the centre (in links mode the closest point may be held fixed: envelope
     theorem). Hessian: a fixed point (CCP, clipped capsule end) has ∂²p/∂q_i∂q_k = −(p − P_max(i,k));
     an interior closest point makes d = σ (c − P_b)·n_b − R, ∂²d/∂q_i∂q_k = σ cross(c − P_min(i,k), u_b).
+    Rows and columns of joints beyond b are left as they are (zero in a fresh Work).
     """
     n = len(cs)
-    # Tuple members taken once: each access inside a loop would count a reference.
-    links, offsets, radius, start, end = (chain.guard_links, chain.guard_offsets, chain.guard_radius,
-                                          chain.cap_start, chain.cap_end)
-    fixed, cx, cy = chain.fixed_guards, chain.centre[0], chain.centre[1]
+    cx, cy = centre[0], centre[1]
     low = np.inf
     for j in range(len(links)):
         b = links[j]
         ux, uy = cs[b], ss[b]
         t, interior = offsets[j], False
         if not fixed:
-            t, interior = _offset(P, cs, ss, b, start[j], end[j], cx, cy)
+            t, interior = _offset(P[b, 0], P[b, 1], ux, uy, start[j], end[j], cx, cy)
         px, py = P[b, 0] + t * ux, P[b, 1] + t * uy
         rho = math.hypot(px - cx, py - cy)
         wx, wy = (px - cx) / rho, (py - cy) / rho
@@ -210,7 +206,6 @@ def _guards(chain, P, cs, ss, d, grad, hess, hessian):
             grad[j, i] = (px - P[i, 0]) * wy - (py - P[i, 1]) * wx if i <= b else 0.0
         if not hessian:
             continue
-        # Only joints 0..b move the guard: the rest of hess[j] stays at the zeros Work starts with.
         if interior:
             sigma = 1.0 if ux * (cy - P[b, 1]) - uy * (cx - P[b, 0]) > 0 else -1.0
             for i in range(b + 1):
@@ -227,13 +222,13 @@ def _guards(chain, P, cs, ss, d, grad, hess, hessian):
     return low
 
 
-@block
-def tool_distance_into(chain, w):
-    """Surface distance of the tool capsule (last link) to the obstacle [m] after :func:`forward_into`."""
-    b = len(chain.lengths) - 1
-    cx, cy = chain.centre[0], chain.centre[1]
-    t = _offset(w.P, w.cs, w.ss, b, chain.tool_start, chain.tool_end, cx, cy)[0]
-    return math.hypot(w.P[b, 0] + t * w.cs[b] - cx, w.P[b, 1] + t * w.ss[b] - cy) - chain.tool_radius
+@compiled
+def tool_distance(start, end, radius, centre, P, cs, ss):
+    """Surface distance [m] of the tool capsule (the last link, segment ``[start, end]`` along it,
+    ``radius`` its radius plus the obstacle's) to the obstacle, after :func:`forward_into`."""
+    b = len(cs) - 1
+    t = _offset(P[b, 0], P[b, 1], cs[b], ss[b], start, end, centre[0], centre[1])[0]
+    return math.hypot(P[b, 0] + t * cs[b] - centre[0], P[b, 1] + t * ss[b] - centre[1]) - radius
 
 
 @compiled
@@ -241,18 +236,21 @@ def guards(chain, q, hessian):
     """Guarded distances ``(g,)`` [m], gradient ``(g, n)`` and Hessian ``(g, n, n)`` (zeros unless
     ``hessian``) at ``q``, and the tool capsule's distance [m]."""
     w = work(chain)
-    forward_into(chain, q, w)
-    guards_into(chain, w, hessian)
-    return w.d, w.grad, w.hess, tool_distance_into(chain, w)
+    forward_into(chain.lengths, chain.base, q, w.P, w.cs, w.ss, w.pose, w.J)
+    guards_into(*guard_set(chain), w.P, w.cs, w.ss, w.d, w.grad, w.hess, hessian)
+    return w.d, w.grad, w.hess, tool_distance(chain.tool_start, chain.tool_end, chain.tool_radius, chain.centre,
+                                              w.P, w.cs, w.ss)
 
 
-@block
-def objective_into(chain, w, hessian):
-    """g = Σ 1/d over the guards [1/m], ``w.dg`` = ∂g/∂θ and, if ``hessian``, ``w.H`` = ∂²g/∂θ²
-    (∂²(1/d) = 2 ∇d ∇dᵀ / d³ − ∇²d / d²), after :func:`guards_into`."""
-    d, grad, hess, dg, H, links = w.d, w.grad, w.hess, w.dg, w.H, chain.guard_links
-    dg[:] = 0.0
-    H[:] = 0.0
+@compiled
+def objective_into(links, d, grad, hess, dg, H, hessian):
+    """g = Σ 1/d over the guards [1/m], ``dg`` = ∂g/∂θ ``(n,)`` and, if ``hessian``, ``H`` = ∂²g/∂θ²
+    ``(n, n)`` (∂²(1/d) = 2 ∇d ∇dᵀ / d³ − ∇²d / d²), after :func:`guards_into`."""
+    n = len(dg)
+    for i in range(n):
+        dg[i] = 0.0
+        for k in range(n):
+            H[i, k] = 0.0
     total = 0.0
     for j in range(len(d)):
         m = links[j] + 1  # joints 0..b move guard j
@@ -271,13 +269,13 @@ def objective_into(chain, w, hessian):
 @compiled
 def objective(chain, q):
     """g = Σ 1/d [1/m], ∂g/∂θ ``(n,)`` and ∂²g/∂θ² ``(n, n)`` at ``q``."""
-    w = work(chain)
-    forward_into(chain, q, w)
-    guards_into(chain, w, True)
-    return objective_into(chain, w, True), w.dg, w.H
+    d, grad, hess, _ = guards(chain, q, True)
+    n = len(q)
+    dg, H = np.empty(n), np.empty((n, n))
+    return objective_into(chain.guard_links, d, grad, hess, dg, H, True), dg, H
 
 
-@block
+@compiled
 def axpy(a, x, y):
     """``y += a·x`` in place (an array expression would allocate a temporary)."""
     for i in range(len(y)):
@@ -286,7 +284,7 @@ def axpy(a, x, y):
 
 # --- Jacobian algebra ---------------------------------------------------------------------------------
 
-@block
+@compiled
 def pinv_apply_into(J, v, damping, out):
     """``out = Jᵀ (J Jᵀ + damping·I)⁻¹ v`` for a 3-row J: ``J⁺ v`` (eq. 5) when damping is 0, by
     Cramer's rule on the symmetric 3 × 3 ``J Jᵀ``."""
@@ -321,7 +319,7 @@ def pinv_apply(J, v):
     return out
 
 
-@block
+@compiled
 def gpm_step_into(J, dx, z, max_null_step, out, scratch):
     """Eq. 8: ``out = J⁺ dx + (I − J⁺J) z`` [rad]; ``dx`` ``(3,)`` pose change, ``z`` ``(n,)`` [rad].
 
@@ -329,11 +327,13 @@ def gpm_step_into(J, dx, z, max_null_step, out, scratch):
     ``scratch`` ``(n,)`` is overwritten.
     """
     n = len(z)
-    Jz = np.zeros(3)
+    # J z into the first three entries of out, then J⁺(J z) into scratch.
     for row in range(3):
+        acc = 0.0
         for i in range(n):
-            Jz[row] += J[row, i] * z[i]
-    pinv_apply_into(J, Jz, 0.0, scratch)
+            acc += J[row, i] * z[i]
+        out[row] = acc
+    pinv_apply_into(J, out, 0.0, scratch)
     size = 0.0
     for i in range(n):
         scratch[i] = z[i] - scratch[i]
@@ -352,14 +352,14 @@ def gpm_step(J, dx, z, max_null_step):
     return out
 
 
-@block
+@compiled
 def _cross_row(out, row, a0, a1, a2, b0, b1, b2):
     out[row, 0] = a1 * b2 - a2 * b1
     out[row, 1] = a2 * b0 - a0 * b2
     out[row, 2] = a0 * b1 - a1 * b0
 
 
-@block
+@compiled
 def null_basis_into(J, adj, N):
     """Eq. 17 for m = 3: ``N = det(J_a) [J_a⁻¹ J_b; −I_r]`` = ``[adj(J_a) J_b; −det(J_a) I_r]`` ``(n, r)``,
     J = (J_a J_b), J_a its first 3 columns; ``adj`` (3, 3) receives adj(J_a). Returns det(J_a).
@@ -372,8 +372,9 @@ def null_basis_into(J, adj, N):
     _cross_row(adj, 1, J[0, 2], J[1, 2], J[2, 2], J[0, 0], J[1, 0], J[2, 0])
     _cross_row(adj, 2, J[0, 0], J[1, 0], J[2, 0], J[0, 1], J[1, 1], J[2, 1])
     det = adj[0, 0] * J[0, 0] + adj[0, 1] * J[1, 0] + adj[0, 2] * J[2, 0]
-    N[:] = 0.0
     for jj in range(n - 3):
+        for i in range(3, n):
+            N[i, jj] = 0.0
         for i in range(3):
             N[i, jj] = adj[i, 0] * J[0, 3 + jj] + adj[i, 1] * J[1, 3 + jj] + adj[i, 2] * J[2, 3 + jj]
         N[3 + jj, jj] = -det
@@ -388,7 +389,7 @@ def null_basis(J):
     return N
 
 
-@block
+@compiled
 def null_basis_derivative_into(J, P, adj, dN):
     """∂N/∂q_k of eq. 17 for a planar chain, ``dN`` ``(n, n, r)`` (k first), after :func:`null_basis_into`.
 
@@ -433,18 +434,18 @@ def null_basis_derivative(J, P):
     return dN
 
 
-@block
-def extended_into(chain, q, w):
-    """Everything of eq. 15–17 at ``q``: pose, J, guards, g = Σ 1/d, N, f_c = Nᵀ ∂g/∂θ ``w.fc`` and
-    J_ext = [J; ∂f_c/∂θ] ``w.Jx`` (eq. 16), ∂(Nᵀ ∇g)/∂θ_k = (∂N/∂θ_k)ᵀ ∇g + Nᵀ ∇²g e_k.
+@compiled
+def extended_into(lengths, base, links, offsets, fixed, radius, start, end, centre, q,
+                  P, cs, ss, pose, J, d, grad, hess, dg, H, adj, N, dN, fc, Jx):
+    """Everything of eq. 15–17 at ``q``: pose, J, guards, g = Σ 1/d, N, f_c = Nᵀ ∂g/∂θ ``fc`` ``(r,)`` and
+    J_ext = [J; ∂f_c/∂θ] ``Jx`` ``(n, n)`` (eq. 16), ∂(Nᵀ ∇g)/∂θ_k = (∂N/∂θ_k)ᵀ ∇g + Nᵀ ∇²g e_k.
     Returns the smallest guarded distance (g, f_c and J_ext are meaningless when it is ≤ 0)."""
     n = len(q)
-    forward_into(chain, q, w)
-    low = guards_into(chain, w, True)
-    objective_into(chain, w, True)
-    J, N, dN, dg, H, fc, Jx = w.J, w.N, w.dN, w.dg, w.H, w.fc, w.Jx
-    null_basis_into(J, w.adj, N)
-    null_basis_derivative_into(J, w.P, w.adj, dN)
+    forward_into(lengths, base, q, P, cs, ss, pose, J)
+    low = guards_into(links, offsets, fixed, radius, start, end, centre, P, cs, ss, d, grad, hess, True)
+    objective_into(links, d, grad, hess, dg, H, True)
+    null_basis_into(J, adj, N)
+    null_basis_derivative_into(J, P, adj, dN)
     for i in range(3):
         for k in range(n):
             Jx[i, k] = J[i, k]
@@ -465,11 +466,12 @@ def extended_into(chain, q, w):
 def extended_system(chain, q):
     """Pose ``(3,)``, J ``(3, n)``, distances ``(g,)``, N ``(n, r)``, f_c ``(r,)`` and J_ext ``(n, n)`` at ``q``."""
     w = work(chain)
-    extended_into(chain, q, w)
+    extended_into(chain.lengths, chain.base, *guard_set(chain), q,
+                  w.P, w.cs, w.ss, w.pose, w.J, w.d, w.grad, w.hess, w.dg, w.H, w.adj, w.N, w.dN, w.fc, w.Jx)
     return w.pose, w.J, w.d, w.N, w.fc, w.Jx
 
 
-@block
+@compiled
 def transpose_step_into(A, e, rows, out, scratch):
     """One transpose-Jacobian step ``out = α Âᵀ ê`` for ``A δθ ≈ e`` (eq. 19 with eq. 18's K eliminated)
     on the first ``rows`` rows of ``A`` ``(≥ rows, n)``; ``scratch`` ``(≥ rows, n + 1)`` is overwritten.
@@ -517,7 +519,7 @@ def transpose_step(A, e, rows):
     return out
 
 
-@block
+@compiled
 def solve_into(A, b, out, scratch):
     """``out = A⁻¹ b`` for a small square A by Gaussian elimination with partial pivoting; False
     (``out`` undefined) where A is singular. ``scratch`` ``(≥ n, ≥ n + 1)`` is overwritten."""
@@ -566,15 +568,18 @@ def population_scores(chain, x, centre, ref, tol, d0, tool_min):
     """Fitness Σ|x − centre| ``(P,)`` [rad] (eq. 22) and constraints g ≤ 0 ``(P, 5)`` (eq. 23) of every row
     of ``x`` ``(P, n)``: |pose − ref| − tol (3), d0 − smallest guarded distance, tool_min − tool distance."""
     pop, n = x.shape
-    w = work(chain)
+    lengths, base = chain.lengths, chain.base
+    links, offsets, fixed, radius, start, end, c = guard_set(chain)
+    P, cs, ss, pose, J, err, d = np.empty((n + 1, 2)), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)), \
+        np.empty(3), np.empty(len(links))
     fit, g = np.empty(pop), np.empty((pop, 5))
     for p in range(pop):
-        forward_into(chain, x[p], w)
-        pose_error_into(w.pose, ref, w.err)
-        for c in range(3):
-            g[p, c] = abs(w.err[c]) - tol[c]
-        g[p, 3] = d0 - guard_distances_into(chain, w)
-        g[p, 4] = tool_min - tool_distance_into(chain, w)
+        forward_into(lengths, base, x[p], P, cs, ss, pose, J)
+        pose_error_into(pose, ref, err)
+        for k in range(3):
+            g[p, k] = abs(err[k]) - tol[k]
+        g[p, 3] = d0 - guard_distances_into(links, offsets, fixed, radius, start, end, c, P, cs, ss, d)
+        g[p, 4] = tool_min - tool_distance(chain.tool_start, chain.tool_end, chain.tool_radius, c, P, cs, ss)
         acc = 0.0
         for i in range(n):
             acc += abs(x[p, i] - centre[i])
@@ -586,11 +591,14 @@ def population_scores(chain, x, centre, ref, tol, d0, tool_min):
 def repair_into(chain, x, ref, iterations, damping):
     """Gauss–Newton toward the pose ``ref``: each row of ``x`` ``(P, n)`` ← x − Jᵀ(JJᵀ + damping·I)⁻¹ e,
     ``iterations`` times, in place (the damping keeps J Jᵀ invertible where the arm is stretched out)."""
-    w = work(chain)
-    for p in range(x.shape[0]):
+    pop, n = x.shape
+    lengths, base = chain.lengths, chain.base
+    P, cs, ss, pose, J, err, dq = np.empty((n + 1, 2)), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)), \
+        np.empty(3), np.empty(n)
+    for p in range(pop):
+        row = x[p]
         for _ in range(iterations):
-            forward_into(chain, x[p], w)
-            pose_error_into(w.pose, ref, w.err)
-            pinv_apply_into(w.J, w.err, damping, w.dq)
-            for i in range(x.shape[1]):
-                x[p, i] -= w.dq[i]
+            forward_into(lengths, base, row, P, cs, ss, pose, J)
+            pose_error_into(pose, ref, err)
+            pinv_apply_into(J, err, damping, dq)
+            axpy(-1.0, dq, row)

@@ -22,8 +22,8 @@ extended system has no solution close by. Then the pose is polished to ``tol`` b
 without self-motion (≲ 1 mm of tool motion): ε_d lets the tip sit 1 mm inside the contour, the tool
 capsule may only go 0.5 mm in (mjredund.task).
 Measured on the seed task (MuJoCo figures): ccp 17.46 rad, links 1–3 ≥ 5.1 mm (CCPs ≥ 15.2 mm);
-links 17.94 rad, links 1–3 ≥ 14.1 mm; tool ≥ −0.001 mm; median 34 iterations (max 229): the transpose iteration
-converges linearly, 1.5–2.5 ms per step in Python floats, ~50 µs compiled (ejm_kernel). The totals move by < 0.02 rad
+links 17.91 rad, links 1–3 ≥ 13.7 mm; tool ≥ −0.001 mm; median 34 iterations (max 229): the transpose iteration
+converges linearly, ~0.7 µs an iteration compiled. The totals move by < 0.02 rad
 for ``transpose_iterations`` 150–1000 (at 100, links mode misses ε_d at k = 66: there the pose alone
 needs more than 100 transpose iterations) and span 16.9–18.0 rad (ccp) for ``max_reference_move`` 4–8°
 (links mode at 4°: 9.8 mm, under the 10 mm requirement). In ccp mode, beyond k ≈ 80 the tracked minimum of g
@@ -43,7 +43,7 @@ plus a self-motion down g, scaled by |curvature|. Each reference may move the jo
 f_c = 0 is pursued again at the next reference. Each reference starts from the secant predictor
 through the two previous configurations (a continuation method, one Newton iteration fewer).
 Measured: ccp 22.45 rad (over the paper's 19.3), links 1–3 ≥ 26.5 mm; links 21.21 rad, ≥ 26.6 mm;
-3 iterations and ~150 µs per step.
+3 iterations and ~11 µs per step.
 
 Both iterations run compiled, one call per reference (``transpose_reference``, ``newton_reference``),
 on chain_kernels' extended system (``extended_into``) and transpose step (``transpose_step_into``).
@@ -99,7 +99,7 @@ def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result
     """EJM (paper §3.2). ``rng`` is unused: the method is deterministic."""
     params = EjmParams() if params is None else params
     chain = ck.chain_of(problem)
-    refs = problem.references
+    refs = list(problem.references)  # rows taken once: an index per step costs a view
     tolerance = np.asarray(problem.tolerance, dtype=float)
     home = problem.arm.home.astype(float)
     # The configuration reached before q_prev, when that step converged on f_c = 0: the secant
@@ -111,7 +111,7 @@ def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result
         settings = (tolerance, params.transpose_iterations, params.max_reference_move, params.tol,
                     params.max_iterations)
         # The first call loads the kernel from numba's cache (or compiles it): not in a step's time.
-        transpose_reference(chain, refs[1], home, *settings)
+        transpose_reference(chain, refs[-1], home, *settings)
 
         def step(k: int, q_prev: np.ndarray) -> StepOutcome:
             q, it, status, full_its = transpose_reference(chain, refs[k], q_prev, *settings)
@@ -124,7 +124,7 @@ def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result
     else:
         settings = (params.tol, params.step_tol, params.max_iterations, params.max_iteration_step,
                     params.max_reference_move)
-        newton_reference(chain, refs[1], home, before, False, *settings)
+        newton_reference(chain, refs[-1], home, before, False, *settings)
 
         def step(k: int, q_prev: np.ndarray) -> StepOutcome:
             nonlocal has_before
@@ -138,16 +138,16 @@ def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result
 
 
 @ck.compiled
-def _finish_pose(chain, ref, q, tol, max_iterations, w):
+def _finish_pose(lengths, base, ref, q, tol, max_iterations, P, cs, ss, pose, J, err, dq):
     """Pose corrections only (J⁺, minimum norm, no self-motion) until within ``tol``, in place;
     returns the corrections made."""
     for extra in range(max_iterations):
-        ck.forward_into(chain, q, w)
-        ck.pose_error_into(w.pose, ref, w.err)
-        if max(abs(w.err[0]), abs(w.err[1]), abs(w.err[2])) <= tol:
+        ck.forward_into(lengths, base, q, P, cs, ss, pose, J)
+        ck.pose_error_into(pose, ref, err)
+        if max(abs(err[0]), abs(err[1]), abs(err[2])) <= tol:
             return extra
-        ck.pinv_apply_into(w.J, w.err, 0.0, w.dq)
-        ck.axpy(-1.0, w.dq, q)
+        ck.pinv_apply_into(J, err, 0.0, dq)
+        ck.axpy(-1.0, dq, q)
     return max_iterations
 
 
@@ -165,17 +165,20 @@ def transpose_reference(chain, ref, prev, tolerance, transpose_iterations, max_r
     tool motion): ε_d lets the tip sit 1 mm inside the contour, the tool capsule may only go 0.5 mm.
     """
     n = len(prev)
-    w = ck.work(chain)
-    J, Jx, err, rhs, dq, fc, scratch = w.J, w.Jx, w.err, w.rhs, w.dq, w.fc, w.mat
+    lengths, base = chain.lengths, chain.base
+    links, offsets, fixed, radius, start, end, centre = ck.guard_set(chain)
+    P, cs, ss, pose, J, err, d, grad, hess, dg, H, adj, N, dN, fc, Jx, dq, _, _, rhs, scratch = ck.work(chain)
     q = prev.copy()
     full_its = 0
     # With the f_c row.
     while True:
-        if ck.extended_into(chain, q, w) <= 0:
+        if ck.extended_into(lengths, base, links, offsets, fixed, radius, start, end, centre, q,
+                            P, cs, ss, pose, J, d, grad, hess, dg, H, adj, N, dN, fc, Jx) <= 0:
             return q, full_its, INSIDE, full_its
-        ck.pose_error_into(w.pose, ref, err)
+        ck.pose_error_into(pose, ref, err)
         if abs(err[0]) <= tolerance[0] and abs(err[1]) <= tolerance[1] and abs(err[2]) <= tolerance[2]:
-            return q, full_its + _finish_pose(chain, ref, q, tol, max_iterations, w), DONE, full_its
+            extra = _finish_pose(lengths, base, ref, q, tol, max_iterations, P, cs, ss, pose, J, err, dq)
+            return q, full_its + extra, DONE, full_its
         if full_its >= transpose_iterations:
             break
         for i in range(3):
@@ -193,8 +196,8 @@ def transpose_reference(chain, ref, prev, tolerance, transpose_iterations, max_r
     # The pose rows alone (m = 3 for a planar chain).
     it = full_its
     while True:
-        ck.forward_into(chain, q, w)
-        ck.pose_error_into(w.pose, ref, err)
+        ck.forward_into(lengths, base, q, P, cs, ss, pose, J)
+        ck.pose_error_into(pose, ref, err)
         if abs(err[0]) <= tolerance[0] and abs(err[1]) <= tolerance[1] and abs(err[2]) <= tolerance[2]:
             break
         if it - full_its >= transpose_iterations:
@@ -204,7 +207,8 @@ def transpose_reference(chain, ref, prev, tolerance, transpose_iterations, max_r
         ck.transpose_step_into(J, rhs, 3, dq, scratch)
         ck.axpy(1.0, dq, q)
         it += 1
-    return q, it + _finish_pose(chain, ref, q, tol, max_iterations, w), DONE, full_its
+    return q, it + _finish_pose(lengths, base, ref, q, tol, max_iterations, P, cs, ss, pose, J, err, dq), DONE, \
+        full_its
 
 
 @ck.compiled
@@ -218,29 +222,30 @@ def _reach(offset, dq, budget):
 
 
 @ck.compiled
-def _newton_or_descent_into(w):
-    """``w.dq``: the Newton step on [pose; f_c] (eq. 19 with J_ext⁻¹) when its self-motion goes down g.
+def _newton_or_descent_into(J, N, Jx, err, fc, rhs, dq, vec, scratch):
+    """``dq``: the Newton step on [pose; f_c] (eq. 19 with J_ext⁻¹) when its self-motion goes down g.
 
     Otherwise (near a fold of f_c = 0, where g curves down along the self-motion, or J_ext is
     singular) a modified Newton step: pose correction plus self-motion ``N a`` with
     ``a = −|H_r|⁻¹ f_c``, H_r = (∂f_c/∂θ) N the curvature of g along the self-motion with its
     eigenvalues made positive, so the step goes down g at a Newton-like scale.
     """
-    n, r = w.N.shape
-    w.rhs[:3] = w.err
-    w.rhs[3:] = w.fc
-    if ck.solve_into(w.Jx, w.rhs, w.dq, w.mat):
-        ck.axpy(-2.0, w.dq, w.dq)
+    n, r = N.shape
+    rhs[:3] = err
+    rhs[3:] = fc
+    if ck.solve_into(Jx, rhs, dq, scratch):
+        for i in range(n):
+            dq[i] = -dq[i]  # dq = −J_ext⁻¹ [err; f_c]
         # Self-motion coordinates a of dq (N has full column rank): descent iff f_cᵀ a < 0.
         a = np.empty(r)
-        if ck.solve_into(w.N.T @ w.N, w.N.T @ w.dq, a, w.mat) and np.dot(w.fc, a) <= 0:
+        if ck.solve_into(N.T @ N, N.T @ dq, a, scratch) and np.dot(fc, a) <= 0:
             return
-    Hr = w.Jx[3:] @ w.N
+    Hr = Jx[3:] @ N
     lam, V = np.linalg.eigh(0.5 * (Hr + Hr.T))
     lam = np.maximum(np.abs(lam), 1e-12 * max(np.abs(lam).max(), 1e-300))
-    a = -(V / lam) @ (V.T @ w.fc)
-    ck.pinv_apply_into(w.J, w.err, 0.0, w.vec)
-    w.dq[:] = w.N @ a - w.vec
+    a = -(V / lam) @ (V.T @ fc)
+    ck.pinv_apply_into(J, err, 0.0, vec)
+    dq[:] = N @ a - vec
 
 
 @ck.compiled
@@ -250,36 +255,41 @@ def newton_reference(chain, ref, prev, before, has_before, tol, step_tol, max_it
     ``prev`` (``prev`` itself unless ``has_before``): (q ``(n,)``, iterations, status, converged on f_c = 0).
     """
     n = len(prev)
-    w = ck.work(chain)
+    lengths, base = chain.lengths, chain.base
+    links, offsets, fixed, radius, start, end, centre = ck.guard_set(chain)
+    P, cs, ss, pose, J, err, d, grad, hess, dg, H, adj, N, dN, fc, Jx, dq, vec, offset, rhs, scratch = ck.work(chain)
     q = prev.copy()
     if has_before:
         move = prev - before
         guess = prev + _reach(np.zeros(n), move, max_reference_move) * move
-        ck.forward_into(chain, guess, w)
-        if ck.guard_distances_into(chain, w) > 0:
+        ck.forward_into(lengths, base, guess, P, cs, ss, pose, J)
+        if ck.guard_distances_into(links, offsets, fixed, radius, start, end, centre, P, cs, ss, d) > 0:
             q = guess
     for it in range(1, max_iterations + 1):
-        if ck.extended_into(chain, q, w) <= 0:
+        if ck.extended_into(lengths, base, links, offsets, fixed, radius, start, end, centre, q,
+                            P, cs, ss, pose, J, d, grad, hess, dg, H, adj, N, dN, fc, Jx) <= 0:
             return q, it, INSIDE, False
-        ck.pose_error_into(w.pose, ref, w.err)
-        _newton_or_descent_into(w)
-        size = np.abs(w.dq).max()
+        ck.pose_error_into(pose, ref, err)
+        _newton_or_descent_into(J, N, Jx, err, fc, rhs, dq, vec, scratch)
+        size = np.abs(dq).max()
         if size > max_iteration_step:
-            ck.axpy(max_iteration_step / size - 1.0, w.dq, w.dq)
+            for i in range(n):
+                dq[i] *= max_iteration_step / size
         for i in range(n):
-            w.vec2[i] = q[i] - prev[i]
-        reach = _reach(w.vec2, w.dq, max_reference_move)
+            offset[i] = q[i] - prev[i]
+        reach = _reach(offset, dq, max_reference_move)
         if reach < 1.0:
             # The motion budget of this reference is spent: go to its edge, land on the pose
             # without self-motion, and pursue f_c = 0 again at the next reference.
-            ck.axpy(reach, w.dq, q)
-            return q, it + _finish_pose(chain, ref, q, tol, max_iterations, w), DONE, False
-        ck.axpy(1.0, w.dq, q)
+            ck.axpy(reach, dq, q)
+            extra = _finish_pose(lengths, base, ref, q, tol, max_iterations, P, cs, ss, pose, J, err, dq)
+            return q, it + extra, DONE, False
+        ck.axpy(1.0, dq, q)
         # Newton converges quadratically: after a step ≤ step_tol the iterate is ~step_tol² from
         # f_c = 0 (in rad); the pose is checked as it is.
         if size <= step_tol:
-            ck.forward_into(chain, q, w)
-            ck.pose_error_into(w.pose, ref, w.err)
-            if max(abs(w.err[0]), abs(w.err[1]), abs(w.err[2])) <= tol:
+            ck.forward_into(lengths, base, q, P, cs, ss, pose, J)
+            ck.pose_error_into(pose, ref, err)
+            if max(abs(err[0]), abs(err[1]), abs(err[2])) <= tol:
                 return q, it, DONE, True
     return q, max_iterations, DONE, False

@@ -26,13 +26,15 @@ crossover or mutation child) is first moved toward the task manifold by ``repair
 steps Δθ = −J⁺ e (the pose Jacobian's pseudoinverse, batched over the population) and the repaired genes
 replace the child's; selection, elitism, crossover and mutation are unchanged, and the GA searches the
 self-motion curve for the least displacement under the clearance constraints. Seed task, seed 1: with
-repair ccp 13.22 rad / links 13.92 rad, all 120 steps, median 9 generations; without, the GA creeps onto the
-tube by selection alone (median 24 generations) but its solutions are far from the least displacement, and
-it stops infeasible at step 11 (100 generations) or step 54 (1000 generations, 8.4 rad by then against 5.6
-with repair), in a corner of the box from which no configuration within Δθ meets the pose.
+repair ccp 13.22 rad / links 13.93 rad, all 120 steps, median 8 generations; without, the GA creeps onto the
+tube by selection alone (median 30 generations) but its solutions are far from the least displacement, and
+it stops infeasible at step 46 (100 generations, 7.4 rad by then against 4.7 with repair) or step 53 (1000
+generations, 8.5 rad against 5.5), in a corner of the box from which no configuration within Δθ meets the pose.
 
-Cost per generation: one batched FK of the children for the scores, plus ``repair_iterations`` batched FK
-and Jacobians for the repair; elites keep their scores.
+A step's whole generation loop runs compiled (``evolve_step``): scores and repair from chain_kernels,
+the operators of ga_operators, randomness drawn from ``rng`` itself, so the same seed gives the same
+result bit for bit. Per generation: one pass over the children for the scores, plus ``repair_iterations``
+Gauss–Newton passes; elites keep their scores.
 """
 
 from __future__ import annotations
@@ -178,6 +180,7 @@ class StepGA:
         p = params
         self.problem = problem
         self.chain = ck.chain_of(problem)
+        self.refs = list(problem.references)  # rows taken once: an index per step costs a view
         self.half = p.box(problem.arm.n)
         self.tol = np.asarray(problem.tolerance, dtype=float)
         # constraint scales: ε_d per pose component, d0, and the tool's 0.5 mm.
@@ -191,7 +194,7 @@ class StepGA:
     def run(self, k: int, centre: np.ndarray, rng: np.random.Generator,
             trace: bool = False) -> tuple[Generation, list[Generation]]:
         """The last generation of step k around ``centre`` ``(n,)`` and, if ``trace``, all of them."""
-        out = evolve_step(self.chain, self.problem.references[k], centre, self.half, *self.settings, trace, rng)
+        out = evolve_step(self.chain, self.refs[k], centre, self.half, *self.settings, trace, rng)
         last = Generation(out[5], *out[:5])
         history = [Generation(i, *(a[i] for a in out[6:])) for i in range(len(out[6]))]
         return last, history
@@ -221,7 +224,7 @@ def solve(problem: Problem, params: GAParams | None = None, rng: np.random.Gener
     ga = StepGA(problem, params)
     # The first call loads the kernels from numba's cache (or compiles them): not in a step's time, and
     # on a Generator of its own, so ``rng``'s stream is untouched.
-    ga.run(1, problem.arm.home.astype(float), np.random.default_rng(0))
+    ga.run(problem.steps, problem.arm.home.astype(float), np.random.default_rng(0))
 
     def step(k: int, q_prev: np.ndarray) -> StepOutcome:
         last, _ = ga.run(k, q_prev, rng)

@@ -129,24 +129,26 @@ def reference_step(chain, ref, q_prev, criterion, gain, length, tol, max_iterati
     Returns (q ``(n,)``, iterations, the smallest guarded distance at ``q_prev`` [m]); when that is ≤ 0
     nothing is done (the criterion is undefined inside the obstacle) and iterations is 0.
     """
-    w = ck.work(chain)
+    lengths, base = chain.lengths, chain.base
+    P, cs, ss, pose, J, err, d, grad, hess, _, _, _, _, _, _, _, dq, z, scratch, _, _ = ck.work(chain)
     q = q_prev.copy()
-    ck.forward_into(chain, q, w)
-    low = ck.guards_into(chain, w, False)
+    ck.forward_into(lengths, base, q, P, cs, ss, pose, J)
+    low = ck.guards_into(*ck.guard_set(chain), P, cs, ss, d, grad, hess, False)
     if low <= 0:
         return q, 0, low
-    null_input_into(criterion, gain, length, w.d, w.grad, w.vec)
-    ck.pose_error_into(w.pose, ref, w.err)
-    ck.axpy(-2.0, w.err, w.err)  # dx = x_d − x: against the pose reached, so errors do not accumulate
-    ck.gpm_step_into(w.J, w.err, w.vec, max_null_step, w.dq, w.vec2)
-    ck.axpy(1.0, w.dq, q)
+    null_input_into(criterion, gain, length, d, grad, z)
+    ck.pose_error_into(pose, ref, err)
+    for i in range(3):
+        err[i] = -err[i]  # dx = x_d − x: against the pose reached, so errors do not accumulate
+    ck.gpm_step_into(J, err, z, max_null_step, dq, scratch)
+    ck.axpy(1.0, dq, q)
     for it in range(1, max_iterations + 1):
-        ck.forward_into(chain, q, w)
-        ck.pose_error_into(w.pose, ref, w.err)
-        if max(abs(w.err[0]), abs(w.err[1]), abs(w.err[2])) <= tol or it == max_iterations:
+        ck.forward_into(lengths, base, q, P, cs, ss, pose, J)
+        ck.pose_error_into(pose, ref, err)
+        if max(abs(err[0]), abs(err[1]), abs(err[2])) <= tol or it == max_iterations:
             return q, it, low
-        ck.pinv_apply_into(w.J, w.err, 0.0, w.dq)
-        ck.axpy(-1.0, w.dq, q)
+        ck.pinv_apply_into(J, err, 0.0, dq)
+        ck.axpy(-1.0, dq, q)
     return q, max_iterations, low
 
 
@@ -154,9 +156,9 @@ def solve_gpm(problem: Problem, criterion: int, gain, length: float, tol: float,
               max_null_step: float, method: str, params: dict) -> Result:
     """Walk the references with eq. 8 closed-loop; ``gain(k)`` is the criterion's gain at reference k."""
     chain = ck.chain_of(problem)
-    refs = problem.references
+    refs = list(problem.references)  # rows taken once: an index per step costs a view
     # The first call loads the kernel from numba's cache (or compiles it): not in a step's time.
-    reference_step(chain, refs[1], problem.arm.home.astype(float), criterion, gain(1), length, tol,
+    reference_step(chain, refs[-1], problem.arm.home.astype(float), criterion, gain(1), length, tol,
                    max_iterations, max_null_step)
 
     def step(k: int, q_prev: np.ndarray) -> StepOutcome:
