@@ -97,14 +97,22 @@ class Work(NamedTuple):
 
 @compiled
 def work(chain):
-    """A :class:`Work` sized for ``chain``."""
+    """A :class:`Work` sized for ``chain``, zero-filled: views into one allocation (one malloc and one
+    free a reference instead of 21)."""
     n = len(chain.lengths)
     g = len(chain.guard_links)
     r = n - 3
-    return Work(np.empty((n + 1, 2)), np.empty(n), np.empty(n), np.empty(3), np.empty((3, n)), np.empty(3),
-                np.empty(g), np.empty((g, n)), np.zeros((g, n, n)), np.empty(n), np.empty((n, n)),
-                np.empty((3, 3)), np.empty((n, r)), np.empty((n, n, r)), np.empty(r), np.empty((n, n)),
-                np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((n, n + 1)))
+    sizes = np.array([2 * (n + 1), n, n, 3, 3 * n, 3, g, g * n, g * n * n, n, n * n, 9, n * r, n * n * r, r, n * n,
+                      n, n, n, n, n * (n + 1)])
+    buf = np.zeros(sizes.sum())
+    at = np.concatenate((np.zeros(1, np.int64), np.cumsum(sizes)))
+    return Work(buf[at[0]:at[1]].reshape((n + 1, 2)), buf[at[1]:at[2]], buf[at[2]:at[3]], buf[at[3]:at[4]],
+                buf[at[4]:at[5]].reshape((3, n)), buf[at[5]:at[6]], buf[at[6]:at[7]],
+                buf[at[7]:at[8]].reshape((g, n)), buf[at[8]:at[9]].reshape((g, n, n)), buf[at[9]:at[10]],
+                buf[at[10]:at[11]].reshape((n, n)), buf[at[11]:at[12]].reshape((3, 3)),
+                buf[at[12]:at[13]].reshape((n, r)), buf[at[13]:at[14]].reshape((n, n, r)), buf[at[14]:at[15]],
+                buf[at[15]:at[16]].reshape((n, n)), buf[at[16]:at[17]], buf[at[17]:at[18]], buf[at[18]:at[19]],
+                buf[at[19]:at[20]], buf[at[20]:at[21]].reshape((n, n + 1)))
 
 
 # --- kinematics -------------------------------------------------------------------------------------
@@ -434,6 +442,16 @@ def null_basis_derivative(J, P):
     return dN
 
 
+# extended_into runs once per iteration of the EJM loops: it takes these blocks inline (the same
+# functions, compiled into its body), which saves ~40 % of its time against five calls.
+_inline = njit(cache=True, error_model="numpy", inline="always")
+_forward_inline = _inline(forward_into.py_func)
+_guards_inline = _inline(guards_into.py_func)
+_objective_inline = _inline(objective_into.py_func)
+_null_basis_inline = _inline(null_basis_into.py_func)
+_null_basis_derivative_inline = _inline(null_basis_derivative_into.py_func)
+
+
 @compiled
 def extended_into(lengths, base, links, offsets, fixed, radius, start, end, centre, q,
                   P, cs, ss, pose, J, d, grad, hess, dg, H, adj, N, dN, fc, Jx):
@@ -441,11 +459,11 @@ def extended_into(lengths, base, links, offsets, fixed, radius, start, end, cent
     J_ext = [J; ∂f_c/∂θ] ``Jx`` ``(n, n)`` (eq. 16), ∂(Nᵀ ∇g)/∂θ_k = (∂N/∂θ_k)ᵀ ∇g + Nᵀ ∇²g e_k.
     Returns the smallest guarded distance (g, f_c and J_ext are meaningless when it is ≤ 0)."""
     n = len(q)
-    forward_into(lengths, base, q, P, cs, ss, pose, J)
-    low = guards_into(links, offsets, fixed, radius, start, end, centre, P, cs, ss, d, grad, hess, True)
-    objective_into(links, d, grad, hess, dg, H, True)
-    null_basis_into(J, adj, N)
-    null_basis_derivative_into(J, P, adj, dN)
+    _forward_inline(lengths, base, q, P, cs, ss, pose, J)
+    low = _guards_inline(links, offsets, fixed, radius, start, end, centre, P, cs, ss, d, grad, hess, True)
+    _objective_inline(links, d, grad, hess, dg, H, True)
+    _null_basis_inline(J, adj, N)
+    _null_basis_derivative_inline(J, P, adj, dN)
     for i in range(3):
         for k in range(n):
             Jx[i, k] = J[i, k]

@@ -23,7 +23,7 @@ without self-motion (≲ 1 mm of tool motion): ε_d lets the tip sit 1 mm inside
 capsule may only go 0.5 mm in (mjredund.task).
 Measured on the seed task (MuJoCo figures): ccp 17.46 rad, links 1–3 ≥ 5.1 mm (CCPs ≥ 15.2 mm);
 links 17.91 rad, links 1–3 ≥ 13.7 mm; tool ≥ −0.001 mm; median 34 iterations (max 229): the transpose iteration
-converges linearly, ~0.7 µs an iteration compiled. The totals move by < 0.02 rad
+converges linearly, ~0.6 µs an iteration compiled. The totals move by < 0.02 rad
 for ``transpose_iterations`` 150–1000 (at 100, links mode misses ε_d at k = 66: there the pose alone
 needs more than 100 transpose iterations) and span 16.9–18.0 rad (ccp) for ``max_reference_move`` 4–8°
 (links mode at 4°: 9.8 mm, under the 10 mm requirement). In ccp mode, beyond k ≈ 80 the tracked minimum of g
