@@ -32,11 +32,12 @@ def _run(capsys, *argv):
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--method", "nope"], "run.py: error: unknown method 'nope'; valid: gpm-mxdc, gpm-rpf, ejm, ga, optimal, all"),
+    (["--method", "nope"],
+     "run.py: error: unknown method 'nope'; valid: gpm-mxdc, gpm-rpf, ejm, ga, optimal, mink, all"),
     (["--method", "ga", "--model", "missing.xml"], "run.py: error: model file not found: missing.xml"),
     (["--method", "ga", "--render", "--no-sim"], "run.py: error: --render shows the simulated motion; drop --no-sim"),
     (["--method", "ga", "--step-time", "0"],
-     "run.py: error: --step-time must be a positive number of seconds, it is 0"),
+     "run.py: error: --step-time must be a positive number of seconds, at most 10, it is 0"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path, argv, message):
     out_json = tmp_path / "r.json"
@@ -51,8 +52,9 @@ def test_unusable_outputs_and_options_are_refused_before_any_work(capsys, tmp_pa
     (tmp_path / "taken").write_text("a file, not a folder")
     cases = [
         (["--no-sim", "--json", str(tmp_path)], f"run.py: error: --json must name a file, '{tmp_path}' is a folder"),
-        (["--render", "--out", str(tmp_path / "taken" / "v")], "run.py: error: --out: cannot create folder "),
-        (["--no-sim", "--seed", "-1"], "run.py: error: --seed must be a whole number ≥ 0, it is -1"),
+        (["--render", "--out", str(tmp_path / "taken" / "v")],
+         f"run.py: error: --out: cannot write '{tmp_path / 'taken' / 'v'}': '{tmp_path / 'taken'}' is a file"),
+        (["--no-sim", "--seed", "-1"], "run.py: error: --seed must be a whole number in [0, 2^63 - 1], it is -1"),
         (["--step-time", "0.001"], "run.py: error: step_time must be at least the model timestep 0.002 s, got 0.001"),
     ]
     for argv, message in cases:
@@ -144,7 +146,7 @@ def test_all_on_a_five_link_arm_runs_the_strategies_and_skips_the_optimum(capsys
     code, out, err = _run(capsys, "--method", "all", "--model", str(model), "--clearance", "links", "--no-sim",
                           "--json", str(path))
     records = json.loads(path.read_text())
-    assert [r["method"] for r in records] == ["gpm-mxdc", "gpm-rpf", "ejm", "ga"]
+    assert [r["method"] for r in records] == ["gpm-mxdc", "gpm-rpf", "ejm", "ga", "mink"]
     assert "optimal: skipped: the self-motion manifold is parameterised for one degree of redundancy" in err
     assert code == (0 if all(r["success"] for r in records) else 1)
     assert all(np.array(r["joint_references"]).shape[1] == 5 for r in records)

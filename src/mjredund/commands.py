@@ -1,4 +1,4 @@
-"""The ``mjredund`` command: ``run``, and the other tools, each also a script in scripts/.
+"""The ``mjredund`` command: ``run``, ``verify``, and the other tools, each also a script in scripts/.
 
 ``mjredund run …`` is ``python scripts/run.py …``; ``mjredund TOOL --help`` describes each tool.
 """
@@ -8,11 +8,22 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+from collections.abc import Callable
+from typing import Any
 
 # Tool name -> module with ``main(argv=None) -> int``.
 TOOLS = {
     "run": "mjredund.cli",
+    "verify": "mjredund.verify_cli",
 }
+
+
+def guarded(prog: str, run: Callable[[Any], int], args: Any) -> int:
+    """``run(args)`` under the project's contract (:func:`mjredund.cli_support.run_main`): bad input is
+    one line on stderr and exit 2, an interruption exit 130, never a traceback."""
+    from mjredund.cli_support import run_main
+
+    return run_main(prog, lambda: run(args))
 
 
 def _mujoco_unusable(prog: str, exc: BaseException) -> int:
@@ -29,6 +40,9 @@ def run_tool(name: str, argv: list[str] | None = None, prog: str | None = None) 
     prog = prog or f"{name}.py"
     try:
         module = importlib.import_module(TOOLS[name])
+    except KeyboardInterrupt:  # Ctrl-C while numpy, numba and MuJoCo load: still one line
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
     except (AttributeError, ImportError, OSError, RuntimeError) as exc:
         # `import mujoco` itself fails when MUJOCO_GL names a backend it cannot load.
         if os.environ.get("MUJOCO_GL") is None:
