@@ -97,22 +97,14 @@ class Work(NamedTuple):
 
 @compiled
 def work(chain):
-    """A :class:`Work` sized for ``chain``, zero-filled: views into one allocation (one malloc and one
-    free a reference instead of 21)."""
+    """A :class:`Work` sized for ``chain``, zero-filled."""
     n = len(chain.lengths)
     g = len(chain.guard_links)
     r = n - 3
-    sizes = np.array([2 * (n + 1), n, n, 3, 3 * n, 3, g, g * n, g * n * n, n, n * n, 9, n * r, n * n * r, r, n * n,
-                      n, n, n, n, n * (n + 1)])
-    buf = np.zeros(sizes.sum())
-    at = np.concatenate((np.zeros(1, np.int64), np.cumsum(sizes)))
-    return Work(buf[at[0]:at[1]].reshape((n + 1, 2)), buf[at[1]:at[2]], buf[at[2]:at[3]], buf[at[3]:at[4]],
-                buf[at[4]:at[5]].reshape((3, n)), buf[at[5]:at[6]], buf[at[6]:at[7]],
-                buf[at[7]:at[8]].reshape((g, n)), buf[at[8]:at[9]].reshape((g, n, n)), buf[at[9]:at[10]],
-                buf[at[10]:at[11]].reshape((n, n)), buf[at[11]:at[12]].reshape((3, 3)),
-                buf[at[12]:at[13]].reshape((n, r)), buf[at[13]:at[14]].reshape((n, n, r)), buf[at[14]:at[15]],
-                buf[at[15]:at[16]].reshape((n, n)), buf[at[16]:at[17]], buf[at[17]:at[18]], buf[at[18]:at[19]],
-                buf[at[19]:at[20]], buf[at[20]:at[21]].reshape((n, n + 1)))
+    return Work(np.zeros((n + 1, 2)), np.zeros(n), np.zeros(n), np.zeros(3), np.zeros((3, n)), np.zeros(3),
+                np.zeros(g), np.zeros((g, n)), np.zeros((g, n, n)), np.zeros(n), np.zeros((n, n)),
+                np.zeros((3, 3)), np.zeros((n, r)), np.zeros((n, n, r)), np.zeros(r), np.zeros((n, n)),
+                np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros((n, n + 1)))
 
 
 # --- kinematics -------------------------------------------------------------------------------------

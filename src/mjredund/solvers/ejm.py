@@ -111,10 +111,10 @@ def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result
         settings = (tolerance, params.transpose_iterations, params.max_reference_move, params.tol,
                     params.max_iterations)
         # The first call loads the kernel from numba's cache (or compiles it): not in a step's time.
-        transpose_reference(chain, refs[-1], home, *settings)
+        transpose_reference(refs[-1], home, *settings, *chain)
 
         def step(k: int, q_prev: np.ndarray) -> StepOutcome:
-            q, it, status, full_its = transpose_reference(chain, refs[k], q_prev, *settings)
+            q, it, status, full_its = transpose_reference(refs[k], q_prev, *settings, *chain)
             if status == INSIDE:
                 return StepOutcome(q, it, _INSIDE_FAILURE)
             if status == MISSED:
@@ -124,11 +124,11 @@ def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result
     else:
         settings = (params.tol, params.step_tol, params.max_iterations, params.max_iteration_step,
                     params.max_reference_move)
-        newton_reference(chain, refs[-1], home, before, False, *settings)
+        newton_reference(refs[-1], home, before, False, *settings, *chain)
 
         def step(k: int, q_prev: np.ndarray) -> StepOutcome:
             nonlocal has_before
-            q, it, status, converged = newton_reference(chain, refs[k], q_prev, before, has_before, *settings)
+            q, it, status, converged = newton_reference(refs[k], q_prev, before, has_before, *settings, *chain)
             if converged:
                 before[:] = q_prev
             has_before = converged
@@ -152,10 +152,10 @@ def _finish_pose(lengths, base, ref, q, tol, max_iterations, P, cs, ss, pose, J,
 
 
 @ck.compiled
-def transpose_reference(chain, ref, prev, tolerance, transpose_iterations, max_reference_move, tol,
-                        max_iterations):
+def transpose_reference(ref, prev, tolerance, transpose_iterations, max_reference_move, tol, max_iterations,
+                        *fields):
     """Eq. 19 for reference ``ref`` ``(3,)`` from ``prev`` ``(n,)`` [rad]: (q ``(n,)``, iterations, status,
-    iterations with the f_c row).
+    iterations with the f_c row). ``fields``: the Chain's, unpacked (a namedtuple argument costs ~1 µs more a call).
 
     ``δθ = α Ĵ_extᵀ ε̂`` (rows equilibrated, Buss's step length) while the pose misses ε_d
     (``tolerance`` ``(3,)``). The f_c row is dropped (pose alone, same iteration) once a step would take
@@ -165,6 +165,7 @@ def transpose_reference(chain, ref, prev, tolerance, transpose_iterations, max_r
     tool motion): ε_d lets the tip sit 1 mm inside the contour, the tool capsule may only go 0.5 mm.
     """
     n = len(prev)
+    chain = ck.Chain(*fields)
     lengths, base = chain.lengths, chain.base
     links, offsets, fixed, radius, start, end, centre = ck.guard_set(chain)
     P, cs, ss, pose, J, err, d, grad, hess, dg, H, adj, N, dN, fc, Jx, dq, _, _, rhs, scratch = ck.work(chain)
@@ -249,12 +250,14 @@ def _newton_or_descent_into(J, N, Jx, err, fc, rhs, dq, vec, scratch):
 
 
 @ck.compiled
-def newton_reference(chain, ref, prev, before, has_before, tol, step_tol, max_iterations, max_iteration_step,
-                     max_reference_move):
+def newton_reference(ref, prev, before, has_before, tol, step_tol, max_iterations, max_iteration_step,
+                     max_reference_move, *fields):
     """Newton iterations on eq. 16 for reference ``ref`` from the secant predictor through ``before`` and
     ``prev`` (``prev`` itself unless ``has_before``): (q ``(n,)``, iterations, status, converged on f_c = 0).
+    ``fields``: the Chain's, unpacked.
     """
     n = len(prev)
+    chain = ck.Chain(*fields)
     lengths, base = chain.lengths, chain.base
     links, offsets, fixed, radius, start, end, centre = ck.guard_set(chain)
     P, cs, ss, pose, J, err, d, grad, hess, dg, H, adj, N, dN, fc, Jx, dq, vec, offset, rhs, scratch = ck.work(chain)

@@ -126,14 +126,17 @@ def _scores(chain, x, centre, ref, tol, d0, scale):
 
 
 @ck.compiled
-def evolve_step(chain, ref, centre, half, tol, d0, scale, population, elite, n_cross, tournament, mutation_scale,
-                mutation_rate, max_generations, stall_generations, stall_tolerance, repair_iterations, trace, rng):
-    """The GA of one step, every generation compiled, until ``max_generations`` or a stall.
+def evolve_step(ref, centre, half, tol, d0, scale, population, elite, n_cross, tournament, mutation_scale,
+                mutation_rate, max_generations, stall_generations, stall_tolerance, repair_iterations, trace, rng,
+                *fields):
+    """The GA of one step, every generation compiled, until ``max_generations`` or a stall; ``fields``: the
+    Chain's, unpacked.
 
     Returns the last generation (x, fitness, g, violation, rank), its index, and, if ``trace``, every
     generation's x, fitness, g, violation and rank stacked ``(generations + 1, pop, …)`` (else empty).
     """
     n = len(centre)
+    chain = ck.Chain(*fields)
     lower, upper = centre - half, centre + half
     width = upper - lower
     n_child = population - elite
@@ -194,7 +197,7 @@ class StepGA:
     def run(self, k: int, centre: np.ndarray, rng: np.random.Generator,
             trace: bool = False) -> tuple[Generation, list[Generation]]:
         """The last generation of step k around ``centre`` ``(n,)`` and, if ``trace``, all of them."""
-        out = evolve_step(self.chain, self.refs[k], centre, self.half, *self.settings, trace, rng)
+        out = evolve_step(self.refs[k], centre, self.half, *self.settings, trace, rng, *self.chain)
         last = Generation(out[5], *out[:5])
         history = [Generation(i, *(a[i] for a in out[6:])) for i in range(len(out[6]))]
         return last, history

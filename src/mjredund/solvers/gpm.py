@@ -123,12 +123,14 @@ def null_input_into(criterion, gain, length, d, grad, z):
 
 
 @ck.compiled
-def reference_step(chain, ref, q_prev, criterion, gain, length, tol, max_iterations, max_null_step):
-    """One reference: eq. 8 once from ``q_prev`` ``(n,)``, then pose corrections J⁺dx until within ``tol``.
+def reference_step(ref, q_prev, criterion, gain, length, tol, max_iterations, max_null_step, *fields):
+    """One reference: eq. 8 once from ``q_prev`` ``(n,)``, then pose corrections J⁺dx until within ``tol``;
+    ``fields``: the Chain's, unpacked (a namedtuple argument costs ~1 µs more a call).
 
     Returns (q ``(n,)``, iterations, the smallest guarded distance at ``q_prev`` [m]); when that is ≤ 0
     nothing is done (the criterion is undefined inside the obstacle) and iterations is 0.
     """
+    chain = ck.Chain(*fields)
     lengths, base = chain.lengths, chain.base
     P, cs, ss, pose, J, err, d, grad, hess, _, _, _, _, _, _, _, dq, z, scratch, _, _ = ck.work(chain)
     q = q_prev.copy()
@@ -158,12 +160,12 @@ def solve_gpm(problem: Problem, criterion: int, gain, length: float, tol: float,
     chain = ck.chain_of(problem)
     refs = list(problem.references)  # rows taken once: an index per step costs a view
     # The first call loads the kernel from numba's cache (or compiles it): not in a step's time.
-    reference_step(chain, refs[-1], problem.arm.home.astype(float), criterion, gain(1), length, tol,
-                   max_iterations, max_null_step)
+    reference_step(refs[-1], problem.arm.home.astype(float), criterion, gain(1), length, tol, max_iterations,
+                   max_null_step, *chain)
 
     def step(k: int, q_prev: np.ndarray) -> StepOutcome:
-        q, it, low = reference_step(chain, refs[k], q_prev, criterion, gain(k), length, tol, max_iterations,
-                                    max_null_step)
+        q, it, low = reference_step(refs[k], q_prev, criterion, gain(k), length, tol, max_iterations,
+                                    max_null_step, *chain)
         if it == 0:
             return StepOutcome(q_prev, 0, f"guarded distance {low * 1e3:.2f} mm ≤ 0 at the start of "
                                           f"the step: the criterion is undefined inside the obstacle")
