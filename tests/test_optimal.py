@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import SEED_XML
 
+from mjredund import chain_kernels as ck
 from mjredund import clearance, kinematics, selfmotion, simulate, solvers, task, verify
 from mjredund.clearance import MujocoProbe
 from mjredund.errors import MjRedundError
@@ -70,7 +71,7 @@ def test_compiled_configuration_is_the_numpy_one(arm):
     theta1, elbow = rng.uniform(-7.0, 7.0, 3000), rng.choice([1.0, -1.0], 3000)
     expected, reach = selfmotion.configurations(arm, problem.references[1 + k], theta1, elbow)
     got = np.full((3000, arm.n), np.nan)
-    ok = np.array([optimal._configuration(task.geometry, task.wrists[kk], t, e, got[i])
+    ok = np.array([ck.selfmotion_configuration(task.geometry, task.wrists[kk], t, e, got[i])
                    for i, (kk, t, e) in enumerate(zip(k, theta1, elbow, strict=True))])
     np.testing.assert_array_equal(ok, reach)
     assert 500 < ok.sum() < 2900  # both outcomes are exercised
@@ -93,7 +94,7 @@ def test_compiled_holding_is_the_numpy_one_within_the_limit(arm):
         step = np.abs(wrap_angle(theta1[0] - near))
         want = sorted((wrap_angle(t), e) for t, e, s in zip(theta1[0], elbow[0], step, strict=True)
                       if np.isfinite(t) and s <= 0.5)
-        count = optimal._holding(task.geometry, task.wrists[k], joint, value, near, 0.5, theta1_out, elbow_out)
+        count = ck.selfmotion_holding(task.geometry, task.wrists[k], joint, value, near, 0.5, theta1_out, elbow_out)
         got = sorted((wrap_angle(t), e) for t, e in zip(theta1_out[:count], elbow_out[:count], strict=True))
         assert len(got) == len(want)
         for (tg, eg), (tw, ew) in zip(got, want, strict=True):

@@ -30,8 +30,8 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import njit
 
+from mjredund import chain_kernels as ck
 from mjredund import clearance, selfmotion
 from mjredund.errors import ParameterError
 from mjredund.params import Params, flag, integer, number
@@ -141,7 +141,7 @@ class _Task:
     def margin(self, q: np.ndarray) -> np.ndarray:
         """The requirement's margin [m] at configurations ``(P, 4)``, ``(P,)``: ≥ 0 where it holds."""
         q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
-        return _margins(self.geometry, self.ccp_links, self.ccp_offsets, self.ccp_need, self.caps,
+        return ck.requirement_margins(self.geometry, self.ccp_links, self.ccp_offsets, self.ccp_need, self.caps,
                         self.link_need, q)
 
 
@@ -315,167 +315,18 @@ def solve(problem: Problem, params: OptimalParams | None = None, rng: np.random.
                   params.record(), failed_step=out.failed_step)
 
 
-# --- compiled inner loops (moves into the shared kernel module) ------------------------------------
-# One configuration at a time, mirroring selfmotion.configurations / selfmotion.holding and
-# clearance.ccp_distances / clearance.link_distances (same formulas; equal to rounding, which the
-# boundary margin absorbs). ``geometry`` is _Task.geometry.
+# --- compiled inner loops: the programme (the closed forms it evaluates are in chain_kernels) ---------
 
 _TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True)
-def _wrap1(a):
-    """An angle folded into [−π, π] [rad] (floor rather than Python's %, which costs 5× as much here)."""
-    a += math.pi
-    return a - _TWO_PI * math.floor(a / _TWO_PI) - math.pi
-
-
-@njit(cache=True)
-def _configuration(geometry, wrist, theta1, elbow, out):
-    """selfmotion.configurations for one θ1 and branch at a step's ``wrist`` (_Task.wrists): writes θ
-    wrapped to [−π, π) into ``out (4,)``; False if the pose is out of reach there."""
-    l1, l2, l3 = geometry[0], geometry[1], geometry[2]
-    rx, ry, phi = wrist[0], wrist[1], wrist[2]
-    s1 = geometry[6] + theta1
-    dx = rx - l1 * math.cos(s1)
-    dy = ry - l1 * math.sin(s1)
-    cos3 = (dx * dx + dy * dy - l2 * l2 - l3 * l3) / (2.0 * l2 * l3)
-    if not abs(cos3) <= 1.0:
-        return False
-    q3 = elbow * math.acos(cos3)
-    # s2 = atan2(dy, dx) − atan2(l3 sin q3, l2 + l3 cos q3) as one atan2; sin q3 = ±√((1 − c)(1 + c)).
-    a, b = l2 + l3 * cos3, l3 * elbow * math.sqrt((1.0 - cos3) * (1.0 + cos3))
-    s2 = math.atan2(dy * a - dx * b, dx * a + dy * b)
-    out[0] = _wrap1(theta1)
-    out[1] = _wrap1(s2 - s1)
-    out[2] = q3  # in [−π, π] already
-    out[3] = _wrap1(phi - (s2 + q3))
-    return True
-
-
-@njit(cache=True)
-def _margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, q):
-    """The requirement's margin [m] at ``q (4,)``: min over the guarded CCPs of (distance − ccp_need) and
-    over links 1..n−1 of (capsule surface distance − link_need); ≥ 0 where the requirement holds."""
-    cx, cy, radius = geometry[7], geometry[8], geometry[9]
-    x, y, s = geometry[4], geometry[5], geometry[6]
-    out = math.inf
-    for i in range(4):  # link i from joint (x, y) along (c, sn)
-        s += q[i]
-        c, sn = math.cos(s), math.sin(s)
-        for j in range(len(ccp_links)):
-            if ccp_links[j] == i:
-                ex = x + ccp_offsets[j] * c - cx
-                ey = y + ccp_offsets[j] * sn - cy
-                out = min(out, math.sqrt(ex * ex + ey * ey) - radius - ccp_need)
-        if i < caps.shape[1]:
-            t = min(max((cx - x) * c + (cy - y) * sn, caps[0, i]), caps[1, i])
-            ex = x + t * c - cx
-            ey = y + t * sn - cy
-            out = min(out, math.sqrt(ex * ex + ey * ey) - caps[2, i] - radius - link_need)
-        x += geometry[i] * c
-        y += geometry[i] * sn
-    return out
-
-
-@njit(cache=True)
-def _margins(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, q):
-    """:func:`_margin` of every row of ``q (P, 4)``, ``(P,)`` [m]."""
-    out = np.empty(len(q))
-    for p in range(len(q)):
-        out[p] = _margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, q[p])
-    return out
-
-
-@njit(cache=True)
-def _circle_angles(ax, ay, radius_a, radius_b):
-    """selfmotion._circle_angles: whether circle A meets circle B (centred (ax, ay) from A's centre), and
-    the directions of the two meets from A's centre."""
-    dist = math.sqrt(ax * ax + ay * ay)
-    cos_a = (radius_a * radius_a + dist * dist - radius_b * radius_b) / (2.0 * radius_a * dist)
-    if not abs(cos_a) <= 1.0:
-        return False, 0.0, 0.0
-    half = math.acos(cos_a)
-    base = math.atan2(ay, ax)
-    return True, base + half, base - half
-
-
-@njit(cache=True)
-def _near(theta1, near, limit):
-    """Whether θ1 is within ``limit`` of the wrapped angle ``near`` the shorter way round."""
-    d = abs(_wrap1(theta1) - near)
-    return min(d, _TWO_PI - d) <= limit
-
-
-@njit(cache=True)
-def _holding(geometry, wrist, joint, value, near, limit, theta1, elbow):
-    """selfmotion.holding for one value at a step's ``wrist`` (_Task.wrists), keeping only the points
-    whose θ1 is within ``limit`` of ``near`` (the others cannot be a step's move): θ1 and elbow of the
-    (up to 2) curve points whose joint ``joint`` is ``value`` into ``theta1, elbow (2,)``; returns how
-    many there are."""
-    l1, l2, l3 = geometry[0], geometry[1], geometry[2]
-    wx, wy, phi = wrist[0], wrist[1], wrist[2]
-    yaw = geometry[6]
-    if joint == 0:
-        if not _near(value, near, limit):
-            return 0
-        theta1[0], theta1[1] = value, value
-        elbow[0], elbow[1] = 1.0, -1.0
-        return 2
-    count = 0
-    if joint == 2:  # the elbow fixes the distance from joint 2 to the wrist
-        reach = math.sqrt(l2 * l2 + l3 * l3 + 2.0 * l2 * l3 * math.cos(value))
-        ok, a0, a1 = _circle_angles(wx, wy, l1, reach)
-        if not ok:
-            return 0
-        e = 1.0 if math.sin(value) >= 0.0 else -1.0
-        for m in range(2):
-            t1 = (a0 if m == 0 else a1) - yaw
-            if _near(t1, near, limit):
-                theta1[count], elbow[count] = t1, e
-                count += 1
-        return count
-    if joint == 1:  # θ2 fixes the triangle base - joint 2 - joint 3
-        ux, uy = l1 + l2 * math.cos(value), l2 * math.sin(value)
-        radius = math.sqrt(ux * ux + uy * uy)
-        ok, a0, a1 = _circle_angles(wx, wy, radius, l3)
-        if not ok:
-            return 0
-        turn = math.atan2(uy, ux)
-        for m in range(2):
-            a = a0 if m == 0 else a1
-            s1 = a - turn
-            if not _near(s1 - yaw, near, limit):
-                continue
-            s3 = math.atan2(wy - radius * math.sin(a), wx - radius * math.cos(a))
-            q3 = (s3 - (s1 + value) + math.pi) % _TWO_PI - math.pi
-            theta1[count], elbow[count] = s1 - yaw, 1.0 if q3 >= 0.0 else -1.0
-            count += 1
-        return count
-    # joint 3: θ4 fixes link 3's direction, hence joint 3
-    s3 = phi - value
-    p3x, p3y = wx - l3 * math.cos(s3), wy - l3 * math.sin(s3)
-    ok, a0, a1 = _circle_angles(p3x, p3y, l1, l2)
-    if not ok:
-        return 0
-    for m in range(2):
-        a = a0 if m == 0 else a1
-        if not _near(a - yaw, near, limit):
-            continue
-        s2 = math.atan2(p3y - l1 * math.sin(a), p3x - l1 * math.cos(a))
-        q3 = (s3 - s2 + math.pi) % _TWO_PI - math.pi
-        theta1[count], elbow[count] = a - yaw, 1.0 if q3 >= 0.0 else -1.0
-        count += 1
-    return count
-
-
-@njit(cache=True)
+@ck.compiled
 def _in_range(x, low):
     """The representative of angle ``x`` in [low, low + 2π) [rad]."""
     return x - _TWO_PI * math.floor((x - low) / _TWO_PI)
 
 
-@njit(cache=True)
+@ck.compiled
 def _ranges_hold(q, ranges):
     """Whether wrapped ``q (4,)`` has a representative inside every modelled joint range (_Task.ranges)."""
     for i in range(ranges.shape[1]):
@@ -484,7 +335,7 @@ def _ranges_hold(q, ranges):
     return True
 
 
-@njit(cache=True)
+@ck.compiled
 def _move(a, b, limit):
     """Σ|a − b| the shorter way round of wrapped configurations ``(4,)``, inf if a joint moves > limit."""
     total = 0.0
@@ -497,7 +348,7 @@ def _move(a, b, limit):
     return total
 
 
-@njit(cache=True)
+@ck.compiled
 def _stays_inside(a, b, limit, ranges):
     """Whether a move of at most ``limit`` per joint between wrapped ``a`` and ``b`` ``(4,)`` (as
     :func:`_move` measures it) is one inside every modelled range, not one across its gap."""
@@ -507,7 +358,7 @@ def _stays_inside(a, b, limit, ranges):
     return True
 
 
-@njit(cache=True)
+@ck.compiled
 def _arrival(q_to, theta_to, value, q_state, n_prev_b, org_prev, spacing, g, subslots, slots, cyclic, band,
              limit, ranges):
     """The cheapest way into configuration ``q_to`` (at θ1 ``theta_to``) from the previous step's states
@@ -542,7 +393,7 @@ def _arrival(q_to, theta_to, value, q_state, n_prev_b, org_prev, spacing, g, sub
 
 
 
-@njit(cache=True)
+@ck.compiled
 def _dp(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, wrists, home, ranges, origin, spacing, g,
         subslots, cyclic, band, allow, keep, limit, inside_margin, bisections):
     """The programme of :func:`_programme`; returns θ1, elbow ``(k,)`` of the best path over the k steps
@@ -566,7 +417,7 @@ def _dp(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, wrists, hom
     value = np.full(size, np.inf)
     q_state = np.full((size, 4), np.nan)
     for i in range(4):
-        q_state[first_b, i] = _wrap1(home[i])
+        q_state[first_b, i] = ck.wrap_angle(home[i])
     value[first_b] = 0.0
     n_prev_b = 1
     new_value = np.empty(size)
@@ -587,8 +438,9 @@ def _dp(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, wrists, hom
             for j in range(g):
                 t = b * g + j
                 theta_k[t], elbow_k[t] = origin[k] + spacing * j, el
-                node_reach[t] = _configuration(geometry, wrist, theta_k[t], el, new_q[t])
-                node_margin[t] = (_margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, new_q[t])
+                node_reach[t] = ck.selfmotion_configuration(geometry, wrist, theta_k[t], el, new_q[t])
+                node_margin[t] = (ck.requirement_margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need,
+                                                         new_q[t])
                                   if node_reach[t] else np.nan)
         # Points on the clearance boundary between neighbouring nodes, on its feasible side: where a path
         # rides the obstacle it runs along them.
@@ -611,14 +463,15 @@ def _dp(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, wrists, hom
                 inside, outside = (lo, lo + spacing) if in0 else (lo + spacing, lo)
                 for _ in range(bisections):
                     mid = 0.5 * (inside + outside)
-                    if (_configuration(geometry, wrist, mid, el, q_tmp)
-                            and _margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, q_tmp)
+                    if (ck.selfmotion_configuration(geometry, wrist, mid, el, q_tmp)
+                            and ck.requirement_margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need,
+                                                     q_tmp)
                             >= inside_margin):
                         inside = mid
                     else:
                         outside = mid
                 s = first_b + n_b
-                _configuration(geometry, wrist, inside, el, new_q[s])
+                ck.selfmotion_configuration(geometry, wrist, inside, el, new_q[s])
                 if not _ranges_hold(new_q[s], ranges):
                     new_q[s, :] = np.nan
                     continue
@@ -639,23 +492,23 @@ def _dp(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, wrists, hom
             if not value[c] < math.inf:
                 continue
             for joint in range(4):
-                for m in range(_holding(geometry, wrist, joint, q_state[c, joint], q_state[c, 0], limit,
+                for m in range(ck.selfmotion_holding(geometry, wrist, joint, q_state[c, joint], q_state[c, 0], limit,
                                         t_hold, e_hold)):
                     th, el = t_hold[m], e_hold[m]
                     if not cyclic:  # the representative of θ1 inside the tube
-                        th = centre + _wrap1(th - centre)
+                        th = centre + ck.wrap_angle(th - centre)
                     jf = np.int64(np.rint((th - origin[k]) * (subslots / spacing)))
                     if cyclic:
                         jf %= slots
                     elif jf < 0 or jf >= slots:
                         continue
                     s = n_nodes + (0 if el > 0 else slots) + jf
-                    if not _configuration(geometry, wrist, th, el, q_tmp):
+                    if not ck.selfmotion_configuration(geometry, wrist, th, el, q_tmp):
                         continue
                     v = value[c] + _move(q_tmp, q_state[c], limit)
                     if v < new_value[s] and _ranges_hold(q_tmp, ranges) and _stays_inside(
                             q_tmp, q_state[c], limit, ranges) and (
-                            _margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, q_tmp)
+                            ck.requirement_margin(geometry, ccp_links, ccp_offsets, ccp_need, caps, link_need, q_tmp)
                             >= inside_margin):
                         new_value[s], back_k[s] = v, c
                         theta_k[s], elbow_k[s] = th, el
