@@ -34,7 +34,7 @@ from mjredund.verify import verify_rollout  # noqa: E402
 
 # The goals on these machines [s], per step (median) and per full circle.
 STEP_GOAL = {"gpm-mxdc": 10e-6, "gpm-rpf": 10e-6, "ejm": 20e-6, "ejm/newton": 40e-6, "ga": 1e-3}
-CIRCLE_GOAL = {"ga": 0.5, "optimal": 5.0}
+CIRCLE_GOAL = {"ga": 0.5, "optimal": 0.3}
 
 
 def best_of(fn, repeats: int) -> float:
@@ -89,7 +89,8 @@ def bench_methods(problem: Problem, repeats: int, seed: int) -> tuple[dict, dict
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", default=str(DEFAULT_MODEL))
-    p.add_argument("--clearance", choices=("ccp", "links"), default="ccp")
+    p.add_argument("--clearance", choices=("ccp", "links", "both"), default="both",
+                   help="clearance mode(s) to time the methods in (default: both)")
     p.add_argument("--repeats", type=int, default=3, help="full circles per method (default: 3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-render", action="store_true", help="skip the render frame rate")
@@ -103,21 +104,24 @@ def main(argv=None) -> int:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     arm = load_arm(args.model)
-    problem = Problem(arm, args.clearance)
-
-    print(f"solving every method {args.repeats}× ({args.clearance} mode)…", file=sys.stderr, flush=True)
-    methods, paths = bench_methods(problem, args.repeats, args.seed)
+    modes = ("ccp", "links") if args.clearance == "both" else (args.clearance,)
+    by_mode, paths = {}, {}
+    for mode in modes:
+        print(f"solving every method {args.repeats}× ({mode} mode)…", file=sys.stderr, flush=True)
+        by_mode[mode], paths[mode] = bench_methods(Problem(arm, mode), args.repeats, args.seed)
     mj_call = mj_call_time(arm)
-    for f in methods.values():
-        f["step_median_mj_calls"] = f["step_median_s"] / mj_call
+    for methods in by_mode.values():
+        for f in methods.values():
+            f["step_median_mj_calls"] = f["step_median_s"] / mj_call
     q = np.random.default_rng(0).uniform(-np.pi, np.pi, (10_000, arm.n))
     fk = best_of(lambda: kinematics.tool_pose(arm, q), 50)
 
-    path = paths["ga"]
+    mode = modes[0]
+    path = paths[mode]["ga"]
     rollouts = []
     for _ in range(args.repeats):
         ro = simulate.rollout(arm, path)
-        rollouts.append((verify_rollout(arm, ro, args.clearance, problem.references).realtime_factor, ro))
+        rollouts.append((verify_rollout(arm, ro, mode, Problem(arm, mode).references).realtime_factor, ro))
     rtf, ro = max(rollouts, key=lambda r: r[0])
     fps = None
     if not args.no_render:
@@ -129,16 +133,18 @@ def main(argv=None) -> int:
             print(f"render frame rate skipped: {exc}", file=sys.stderr)
 
     rows = []
-    for m, f in methods.items():
-        goal_step = STEP_GOAL.get(m)
-        goal_circle = CIRCLE_GOAL.get(m)
-        rows.append([m, round(f["step_median_s"] * 1e6, 1), round(f["step_median_mj_calls"], 1),
-                     round(f["step_p95_s"] * 1e6, 1), round(goal_step * 1e6) if goal_step else None,
-                     round(f["circle_s"], 3), goal_circle,
-                     (goal_step is None or f["step_median_s"] <= goal_step)
-                     and (goal_circle is None or f["circle_s"] <= goal_circle)])
-    method_headers = ["method", "step median µs", "× mj call", "step p95 µs", "goal µs", "circle s", "goal s",
-                      "meets"]
+    for mode, methods in by_mode.items():
+        for m, f in methods.items():
+            goal_step = STEP_GOAL.get(m)
+            goal_circle = CIRCLE_GOAL.get(m)
+            rows.append([m, mode, round(f["step_median_s"] * 1e6, 1), round(f["step_median_mj_calls"], 1),
+                         round(f["step_p95_s"] * 1e6, 1), round(goal_step * 1e6) if goal_step else None,
+                         round(f["circle_s"], 3), goal_circle, f["success"],
+                         None if goal_step is None and goal_circle is None else
+                         (goal_step is None or f["step_median_s"] <= goal_step)
+                         and (goal_circle is None or f["circle_s"] <= goal_circle)])
+    method_headers = ["method", "mode", "step median µs", "× mj call", "step p95 µs", "goal µs", "circle s",
+                      "goal s", "whole circle", "meets"]
     figure_headers = ["figure", "value", "goal", "meets"]
     figures = [
         ["batch FK, 10 000 configurations [ms]", round(fk * 1e3, 3), 2, fk <= 2e-3],
@@ -152,13 +158,15 @@ def main(argv=None) -> int:
     print(text_table(figure_headers, figures))
     if args.readme:
         body = (f"{markdown_table(method_headers, rows)}\n\n{markdown_table(figure_headers, figures)}\n\n"
-                f"({args.clearance} mode, best of {args.repeats} circles per method; `python scripts/bench.py "
-                f"--readme` rewrites this.)")
+                f"(One core, median step over {args.repeats} circles per method and mode, circle time the "
+                f"fastest; one MuJoCo kinematics + Jacobian call took {mj_call * 1e6:.2f} µs in the same run. "
+                f"'whole circle': the method completed the task (a method that stops early is timed over the "
+                f"steps it made). `python scripts/bench.py --readme` rewrites this.)")
         write_readme_block(Path(__file__).resolve().parents[1] / "README.md", "bench", body)
     if args.json:
-        write_json(args.json, {"methods": methods, "mj_call_s": mj_call, "fk_batch_10000_s": fk,
-                               "rollout_realtime_factor": rtf,
-                               "render_fps": fps, "clearance_mode": args.clearance, "repeats": args.repeats})
+        write_json(args.json, {"methods": by_mode[modes[0]], "methods_by_mode": by_mode, "mj_call_s": mj_call,
+                               "fk_batch_10000_s": fk, "rollout_realtime_factor": rtf, "render_fps": fps,
+                               "clearance_mode": args.clearance, "repeats": args.repeats})
         print(f"wrote {args.json}")
     return 0
 
