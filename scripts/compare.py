@@ -75,7 +75,10 @@ def main(argv=None) -> int:
     if args.json:
         write_json(args.json, records)
     if not args.no_readme:
-        write_readme_block(ROOT / "README.md", "reproduction", markdown_table(HEADERS, table))
+        failures = [f"- {r['method']} ({r['clearance_mode']}): {r['message']}" for r in records if not r["success"]]
+        notes = ("\n\nWhere a method failed, the walk stopped it at the first requirement it broke:\n\n"
+                 + "\n".join(failures)) if failures else ""
+        write_readme_block(ROOT / "README.md", "reproduction", markdown_table(HEADERS, table) + notes)
         print("README.md: reproduction table updated")
     return 0 if all(r["success"] for r in records) else 1
 
