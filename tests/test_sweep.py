@@ -108,7 +108,8 @@ def test_local_workers_give_the_same_rows_and_record_broken_cases(suite_file, se
 
 
 def test_dask_cluster_gives_the_same_rows(suite_file, serial_db, tmp_path):
-    distributed = pytest.importorskip("distributed")
+    import distributed
+
     db = tmp_path / "dask.sqlite"
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=None) as cluster:
