@@ -14,6 +14,7 @@ import numpy as np
 from mjredund.cli_support import check_output_file, run_main
 from mjredund.files import write_json
 from mjredund.model import DEFAULT_MODEL, load_arm
+from mjredund.paper import PAPER_TOTALS
 from mjredund.results import run_method
 from mjredund.solvers import METHODS
 from mjredund.table import markdown_table, text_table, write_readme_block
@@ -21,8 +22,6 @@ from mjredund.task import CLEARANCE_MODES, Problem
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# Total joint displacement the paper reports (its §5), CCP mode only [rad].
-PAPER_TOTAL = {"gpm-mxdc": 18.2, "gpm-rpf": 15.06, "ejm": 19.3, "ga": 13.49}
 HEADERS = ["method", "mode", "paper Σ|Δθ|", "ours Σ|Δθ|", "gap", "max pos err mm", "max ori err °",
            "min CCP mm", "min link mm", "median ms/step", "iter/step", "ok"]
 
@@ -48,7 +47,7 @@ def rows(records: list[dict]) -> list[list]:
         opt = optimum.get(r["clearance_mode"])
         out.append([
             r["method"], r["clearance_mode"],
-            PAPER_TOTAL.get(r["method"]) if r["clearance_mode"] == "ccp" else None,
+            PAPER_TOTALS.get(r["method"]) if r["clearance_mode"] == "ccp" else None,
             # A method that stopped part-way has a shorter path: no gap to the optimum's whole circle.
             round(total, 2), round(total / opt, 3) if opt and r["success"] else None,
             round(r["max_position_error"] * 1e3, 4), round(np.degrees(r["max_orientation_error"]), 4),

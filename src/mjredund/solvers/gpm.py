@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mjredund.params import Params, integer, number
+from mjredund.params import Params, choice, integer, number
 from mjredund.solvers.base import Result, StepOutcome, walk
 from mjredund.solvers.linalg import Chain, forward_small, gpm_step_small, guards_small, pinv_apply_small
 from mjredund.task import Problem
@@ -50,6 +50,7 @@ class MxdcParams(Params):
     """GPM with the Maximum Distance Criterion.
 
     psi_max: ψ at k = n_g; ψ = psi_max·k/n_g (paper: 0.4), dimensionless (F is dimensionless).
+    psi_schedule: ramp, the paper's ψ = psi_max·k/n_g; constant, ψ = psi_max at every k.
     d_ref: length [m] that makes F = Σ d_ref/d dimensionless; None: the mode's d0.
     tol: pose accuracy aimed at within a step [m for x, y; rad for φ], well inside ε_d.
     max_iterations: eq. 8 plus pose corrections per step, at most.
@@ -57,6 +58,7 @@ class MxdcParams(Params):
     """
 
     psi_max: float = number(0.4, 0.0, 1e3)
+    psi_schedule: str = choice("ramp", ("ramp", "constant"))
     d_ref: float | None = number(None, 0.0, 10.0, low_open=True, unit="m", optional=True)
     tol: float = number(1e-6, 0.0, 1e-2, low_open=True, unit="m, rad")
     max_iterations: int = integer(20, 1, 10_000)
@@ -112,7 +114,7 @@ def mxdc(params: MxdcParams, problem: Problem) -> Criterion:
     d_ref = problem.d0 if params.d_ref is None else params.d_ref
 
     def z(d: list, grad: list, k: int) -> list:
-        psi = params.psi_max * k / problem.steps
+        psi = params.psi_max * (k / problem.steps if params.psi_schedule == "ramp" else 1.0)
         return [-psi * v for v in mxdc_criterion(d, grad, d_ref)[1]]
 
     return z
