@@ -1,111 +1,462 @@
-"""Studies over the benchmark task, written into README.md between their markers.
+"""The README's studies, each run through the sweep engine into its own results database and read back
+with SQL and the report's aggregates (mjredund.report), then written into README.md between its markers.
 
-    python scripts/studies.py ga-seeds [--seeds 100] [--workers 2]
+    python scripts/studies.py {ga-seeds,sensitivity,standard,all} [--workers N] [--results DIR] [--fresh]
 
-ga-seeds: the GA over seeds 0 … N−1 on the paper's task in both clearance modes — mean, standard
-deviation, min and max of the total joint displacement of the successful runs, and the success rate with
-its 95 % Wilson interval, against the single 13.49 rad the paper reports and the global optimum. Every
-figure is the result record's (MuJoCo recomputes it from the references; no solver grades itself).
+ga-seeds     the GA over seeds 0 … N−1 on the paper's task in both clearance modes: mean, standard
+             deviation, min and max of the total joint displacement of the successful runs and the
+             success rate with its 95 % Wilson interval, against the paper's single 13.49 rad and the
+             global optimum (results/ga-seeds.sqlite).
+sensitivity  one parameter at a time on the paper's task: ψ_max under the paper's ramp ψ_max·k/n_g and
+             a constant ψ for GPM-MXDC, η and ρ0 for GPM-RPF, population and generations for the GA (over
+             seeds), the posture cost for mink; the best value of each against the optimum and mink
+             (results/paper-sensitivity.sqlite).
+standard     suites/standard.toml, every method in both modes, GA seeds 0-2; its report is written to
+             results/standard-report/, its screenshot to docs/report-standard.png and its gap figure to
+             docs/standard-gap.png (results/standard.sqlite).
+
+Every figure is the result record's (MuJoCo recomputes it from the references; no solver grades itself).
+A database that holds runs of another plan is refused (--fresh starts it anew); the same command resumes
+an interrupted study. Exit status: 0 when the study ran, whatever the methods' verdicts; 2 for bad input;
+130 when interrupted.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import shutil
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
-import numpy as np
-
+from mjredund import report, resultsdb, suites, sweep
+from mjredund.cli import _Parser
+from mjredund.cli_support import check_output_dir, check_output_file, run_main
 from mjredund.errors import MjRedundError, ParameterError
-from mjredund.model import DEFAULT_MODEL, load_arm
-from mjredund.report import wilson_interval
-from mjredund.results import run_method
+from mjredund.model import DEFAULT_MODEL
+from mjredund.paper import PAPER_TOTALS
+from mjredund.solvers import METHODS, get_method
 from mjredund.table import markdown_table, text_table, write_readme_block
-from mjredund.task import CLEARANCE_MODES, Problem
+from mjredund.task import CLEARANCE_MODES
 
-PAPER_GA_TOTAL = 13.49  # [rad] the paper's GA (§5), CCP mode, one run
-README = Path(__file__).resolve().parents[1] / "README.md"
+PROG = "studies.py"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+STANDARD_SUITE = ROOT / "suites" / "standard.toml"
+STUDIES = ("ga-seeds", "sensitivity", "standard")
+
+# The sensitivity grid: one parameter at a time, the others at their defaults (the paper's values).
+SENSITIVITY = {
+    "gpm-mxdc": {"psi_max": (0.05, 0.1, 0.2, 0.4, 0.8, 1.6)},  # under both schedules (MXDC_SCHEDULES)
+    "gpm-rpf": {"eta": (0.03, 0.1, 0.3, 1.0, 3.0, 10.0), "rho0": (0.01, 0.015, 0.02, 0.03, 0.04, 0.06)},
+    "ga": {"population": (10, 20, 50, 100, 200), "max_generations": (5, 10, 20, 50, 100, 200)},
+    "mink": {"posture_cost": (0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)},
+}
+MXDC_SCHEDULES = ("ramp", "constant")
+SENSITIVITY_GA_SEEDS = 10
+CASE_TIMEOUT = 300.0  # [s] standard: a case running longer is recorded as timeout, not waited for
+SCREENSHOT = (1250, 1600)  # [px] the top of the report page
+SCREENSHOT_MAX_BYTES = 500_000
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+Progress = Callable[[str], None]
 
 
-def _ga_run(job: tuple[str, str, int]) -> tuple[str, int, bool, float, str]:
-    """One GA run (model, mode, seed) -> (mode, seed, success, total [rad], message)."""
-    model, mode, seed = job
-    rec, _ = run_method(Problem(load_arm(model), mode), "ga", seed=seed)
-    return mode, seed, bool(rec["success"]), float(rec["total_joint_displacement"]), rec["message"]
+# ------------------------------------------------------------------------------------ running a study
+
+def run_study(db: Path, tasks: Sequence, methods: Sequence[str], seeds: Sequence[int],
+              grids: dict[str, list[dict[str, Any]]], workers: int, *, fresh: bool = False,
+              case_timeout: float | None = None, progress: bool = True) -> tuple[list[sweep.Case], sweep.Outcome]:
+    """Sweep the cases of one study into ``db`` (workers = 0: in this process); a database holding runs
+    that are not of this plan is refused unless ``fresh``, which starts it anew."""
+    cases = sweep.plan_cases(tasks, methods, CLEARANCE_MODES, seeds, grids)
+    if fresh:
+        for suffix in ("", "-wal", "-shm"):
+            Path(f"{db}{suffix}").unlink(missing_ok=True)
+    elif db.exists():
+        con = resultsdb.open_existing(db)
+        try:
+            keys = {c.run_key for c in cases}
+            other = sum(1 for (k,) in con.execute("SELECT run_key FROM runs") if k not in keys)
+        finally:
+            con.close()
+        if other:
+            raise MjRedundError(f"{db} holds {other} runs of another plan (other cases or another version); "
+                                "give --fresh to start it anew")
+    pool = sweep.InlinePool() if workers == 0 else sweep.LocalPool(workers, case_timeout=case_timeout)
+    try:
+        out = sweep.run_sweep(db, tasks, cases, pool, progress=progress)
+    finally:
+        pool.close()
+    return cases, out
 
 
-def ga_seeds(model: str, seeds: int, workers: int, progress) -> tuple[list[str], list[list]]:
+def collect(db: Path) -> report.ReportData:
+    """The report's aggregates of a study's database."""
+    con = resultsdb.open_existing(db)
+    try:
+        return report.collect(con, source=db.name)
+    finally:
+        con.close()
+
+
+def _query(db: Path, sql: str, args: Sequence = ()) -> list[tuple]:
+    con = resultsdb.open_existing(db)
+    try:
+        return con.execute(sql, args).fetchall()
+    finally:
+        con.close()
+
+
+def _optimum(db: Path) -> dict[str, float | None]:
+    """The one task's optimum per mode, from the tasks table [rad]."""
+    (ccp, links), = _query(db, "SELECT optimum_ccp, optimum_links FROM tasks")
+    return {"ccp": ccp, "links": links}
+
+
+def _rate(summary: dict[str, Any]) -> str:
+    """A report summary row's success rate and its 95 % Wilson interval, in percent."""
+    return f"{100 * summary['rate']:.0f} ({100 * summary['lo']:.0f}–{100 * summary['hi']:.0f})"
+
+
+def _f(x: float | None, spec: str = ".3f") -> str:
+    return "–" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+# -------------------------------------------------------------------------------------------- ga-seeds
+
+def ga_seeds(db: Path, tasks: Sequence, seeds: int, workers: int, fresh: bool) -> tuple[list[str], list[list]]:
     """The ga-seeds study: (headers, one row per clearance mode)."""
-    jobs = [(model, mode, s) for mode in CLEARANCE_MODES for s in range(seeds)]
-    t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers) as pool:  # each run has its own seeded generator
-        results = []
-        for i, r in enumerate(pool.map(_ga_run, jobs, chunksize=4), 1):
-            results.append(r)
-            if i % 20 == 0 or i == len(jobs):
-                progress(f"ga-seeds: {i}/{len(jobs)} runs, {time.perf_counter() - t0:.0f} s")
-    arm = load_arm(model)
+    run_study(db, tasks, ["ga", "optimal"], range(seeds), {}, workers, fresh=fresh)
+    data = collect(db)
+    optimum = _optimum(db)
+    by_mode = {r["mode"]: r for r in data.seeds if r["method"] == "ga"}
+    rate = {r["mode"]: r for r in data.summary if r["method"] == "ga"}
+    paper = PAPER_TOTALS["ga"]
+    below = dict(_query(db, "SELECT mode, SUM(status = 'ok' AND total_joint_displacement < ?) FROM runs "
+                            "WHERE method = 'ga' GROUP BY mode", (paper,)))
     headers = ["mode", "seeds", "succeeded", "success rate [%] (95 % Wilson)", "mean Σ|Δθ| [rad]", "sd [rad]",
-               "min [rad]", "max [rad]", f"runs < {PAPER_GA_TOTAL} rad", "paper [rad]", "optimum [rad]",
-               "mean ÷ optimum"]
+               "min [rad]", "max [rad]", f"runs < {paper} rad", "paper [rad]", "optimum [rad]", "mean ÷ optimum"]
     rows = []
     for mode in CLEARANCE_MODES:
-        mine = [r for r in results if r[0] == mode]
-        tot = np.array([r[3] for r in mine if r[2]])
-        lo, hi = wilson_interval(len(tot), len(mine))
-        opt, _ = run_method(Problem(arm, mode), "optimal")
-        optimum = opt["total_joint_displacement"] if opt["success"] else None
-        rows.append([mode, len(mine), len(tot),
-                     f"{100 * len(tot) / len(mine):.0f} ({100 * lo:.0f}–{100 * hi:.0f})",
-                     f"{tot.mean():.3f}" if len(tot) else "–", f"{tot.std(ddof=1):.2g}" if len(tot) > 1 else "–",
-                     f"{tot.min():.3f}" if len(tot) else "–", f"{tot.max():.3f}" if len(tot) else "–",
-                     str(int(np.sum(tot < PAPER_GA_TOTAL))),
-                     f"{PAPER_GA_TOTAL:.2f}" if mode == "ccp" else "–",
-                     f"{optimum:.3f}" if optimum else "–",
-                     f"{tot.mean() / optimum:.3f}" if optimum and len(tot) else "–"])
-        for r in mine:
-            if not r[2]:
-                progress(f"ga-seeds: {mode} seed {r[1]} failed: {r[4]}")
+        s, r, opt = by_mode[mode], rate[mode], optimum[mode]
+        rows.append([mode, s["runs"], s["ok"], _rate(r),
+                     _f(s["mean"]), _f(s["sd"], ".2g"), _f(s["min"]), _f(s["max"]), str(below[mode]),
+                     f"{paper:.2f}" if mode == "ccp" else "–", _f(opt),
+                     _f(s["mean"] / opt if opt and s["mean"] is not None else None)])
     return headers, rows
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="studies.py", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("study", choices=["ga-seeds"])
-    p.add_argument("--seeds", type=int, default=100, help="seeds 0 … N−1 (default: %(default)s)")
-    p.add_argument("--workers", type=int, default=1, help="processes (default: %(default)s)")
-    p.add_argument("--model", default=str(DEFAULT_MODEL), help="MJCF model (default: the paper's task)")
-    p.add_argument("--readme", default=str(README), help="README to write the block into (default: %(default)s)")
-    p.add_argument("--no-readme", action="store_true", help="print only")
-    args = p.parse_args(argv)
+def ga_seeds_block(headers, rows, seeds: int) -> str:
+    cmd = "python scripts/studies.py ga-seeds" + (f" --seeds {seeds}" if seeds != 100 else "")
+    return ("### 1. The GA over seeds\n\n"
+            f"The GA over {seeds} seeds (0 … {seeds - 1}) on the paper's task, written by `{cmd}` "
+            "(database `results/ga-seeds.sqlite`): the total joint displacement Σ|Δθ| of the successful runs "
+            f"against the single run of {PAPER_TOTALS['ga']} rad that the paper reports (CCP mode) and the "
+            "global optimum (`--method optimal`).\n\n" + markdown_table(headers, rows))
 
+
+# ----------------------------------------------------------------------------------------- sensitivity
+
+def sensitivity_grids(grid: dict[str, dict[str, Sequence]] = SENSITIVITY,
+                      schedules: Sequence[str] = MXDC_SCHEDULES) -> dict[str, list[dict[str, Any]]]:
+    """Per method the override sets: each parameter over its values, the others at their defaults;
+    GPM-MXDC's ψ_max under every ψ schedule."""
+    out: dict[str, list[dict[str, Any]]] = {"optimal": [{}]}
+    for method, params in grid.items():
+        sets = []
+        for name, values in params.items():
+            for v in values:
+                if method == "gpm-mxdc" and name == "psi_max":
+                    sets += [{"psi_schedule": s, "psi_max": v} for s in schedules]
+                else:
+                    sets.append({name: v})
+        out[method] = sets
+    return out
+
+
+_BY_PARAMS_SQL = """
+SELECT method, mode, params, count(*), SUM(status = 'ok'),
+       AVG(CASE WHEN status = 'ok' THEN total_joint_displacement END),
+       MIN(CASE WHEN status != 'ok' THEN failed_step END), MAX(CASE WHEN status != 'ok' THEN failed_step END)
+FROM runs WHERE method != 'optimal' GROUP BY method, mode, params
+"""
+
+
+def _swept(params: dict[str, Any]) -> tuple[str, Any]:
+    """(the parameter a run of the grid varies, its value); ψ_max is named with its schedule."""
+    if "psi_schedule" in params:
+        return f"psi_max ({params['psi_schedule']})", params["psi_max"]
+    (name, value), = params.items()
+    return name, value
+
+
+def _default(method: str, parameter: str) -> Any:
+    name = parameter.split(" ")[0]
+    params = get_method(method).params()
+    if parameter.startswith("psi_max (") and parameter != f"psi_max ({params.psi_schedule})":
+        return None  # the paper's ψ_max under another schedule is not the paper's setting
+    return getattr(params, name)
+
+
+def sensitivity(db: Path, tasks: Sequence, workers: int, fresh: bool, *, ga_seeds: int = SENSITIVITY_GA_SEEDS,
+                grids: dict[str, list[dict[str, Any]]] | None = None) -> dict[str, Any]:
+    """The sensitivity study: per (method, parameter, mode) its values' success and mean total, the best
+    value (highest success rate, then the least mean total) and how it stands."""
+    grids = sensitivity_grids() if grids is None else grids
+    run_study(db, tasks, list(grids), range(ga_seeds), grids, workers, fresh=fresh)
+    optimum = _optimum(db)
+    cells: dict[tuple[str, str], dict[Any, dict[str, dict]]] = {}
+    for method, mode, params, n, ok, mean, lo, hi in _query(db, _BY_PARAMS_SQL):
+        parameter, value = _swept(json.loads(params))
+        cells.setdefault((method, parameter), {}).setdefault(value, {})[mode] = {
+            "runs": n, "ok": ok, "mean": mean, "failed": (lo, hi)}
+    mink_best = {mode: min((c[mode]["mean"] for (m, _), vals in cells.items() if m == "mink"
+                            for c in vals.values() if mode in c and c[mode]["ok"] == c[mode]["runs"]), default=None)
+                 for mode in CLEARANCE_MODES}
+    methods = report.ordered([m for m in grids if m != "optimal"], report.METHOD_ORDER)
+    keys = [k for k in dict.fromkeys((m, _swept(o)[0]) for m in methods for o in grids[m]) if k in cells]
+    summary, detail = [], []
+    for method, parameter in keys:
+        values = cells[(method, parameter)]
+        default = _default(method, parameter)
+        for value in sorted(values):
+            row: list[Any] = [method, parameter, _value(value)]
+            for mode in CLEARANCE_MODES:
+                c = values[value].get(mode)
+                row += [f"{c['ok']}/{c['runs']}" if c else "–", _f(c["mean"]) if c else "–"]
+            detail.append(row)
+        for mode in CLEARANCE_MODES:
+            got = {v: c[mode] for v, c in values.items() if mode in c}
+            best = min(got, key=lambda v: (-got[v]["ok"] / got[v]["runs"], math.inf if got[v]["mean"] is None
+                                           else got[v]["mean"]))
+            b, opt = got[best], optimum[mode]
+            at_default = got.get(default)
+            complete = b["ok"] == b["runs"]
+            summary.append([
+                method, parameter, mode, ", ".join(_value(v) for v in sorted(got)),
+                ", ".join(f"{got[v]['ok']}/{got[v]['runs']}" for v in sorted(got)),
+                _value(best) if b["ok"] else "none succeeds",
+                _f(b["mean"]) if b["ok"] else f"fails at step {_steps(b['failed'])}",
+                (_f(at_default["mean"]) if at_default and at_default["ok"] == at_default["runs"] else
+                 f"fails at step {_steps(at_default['failed'])}" if at_default else "–"),
+                _f(b["mean"] / opt) if complete and opt else "–",
+                "–" if method == "mink" else _f(b["mean"] - mink_best[mode]) if complete and mink_best[mode]
+                else "mink fails",
+            ])
+    return {"summary": summary, "detail": detail, "optimum": optimum, "mink_best": mink_best,
+            "ga_seeds": ga_seeds, "runs": _query(db, "SELECT count(*) FROM runs")[0][0]}
+
+
+def _value(v: Any) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _steps(span: tuple[int | None, int | None]) -> str:
+    lo, hi = span
+    return "–" if lo is None else str(lo) if lo == hi else f"{lo}–{hi}"
+
+
+SUMMARY_HEADERS = ["method", "parameter", "mode", "values", "succeeded (per value)", "best value",
+                   "Σ|Δθ| at best [rad]", "at the default [rad]", "best ÷ optimum", "best − mink's best [rad]"]
+DETAIL_HEADERS = ["method", "parameter", "value", "ccp succeeded", "ccp Σ|Δθ| [rad]", "links succeeded",
+                  "links Σ|Δθ| [rad]"]
+
+
+def sensitivity_block(out: dict[str, Any]) -> str:
+    opt = out["optimum"]
+    mink = ", ".join(f"{m} {_f(v)} rad" if v else f"{m}: none" for m, v in out["mink_best"].items())
+    return ("### 2. Parameter sensitivity on the paper's task\n\n"
+            "`python scripts/studies.py sensitivity` sweeps one parameter at a time, the others at their "
+            f"defaults (the paper's values), into `results/paper-sensitivity.sqlite` ({out['runs']} runs); "
+            f"the GA's figures are means over seeds 0 … {out['ga_seeds'] - 1}. The best value is the one with "
+            "the highest success rate, then the least mean Σ|Δθ|. `psi_max (constant)` is GPM-MXDC with ψ = ψ_max "
+            "at every step instead of the paper's ramp ψ_max·k/n_g (`--param psi_schedule=constant`). The "
+            f"optimum is {_f(opt['ccp'])} rad (ccp) and {_f(opt['links'])} rad (links); mink's best complete "
+            f"circle: {mink}.\n\n"
+            + markdown_table(SUMMARY_HEADERS, out["summary"])
+            + "\n\n<details><summary>Every value</summary>\n\n" + markdown_table(DETAIL_HEADERS, out["detail"])
+            + "\n\n</details>")
+
+
+# -------------------------------------------------------------------------------------------- standard
+
+_SPLIT_SQL = """
+SELECT method, mode, SUM(f = 1), SUM(f = 1 AND ok), SUM(f = 0), SUM(f = 0 AND ok), SUM(n > 4), SUM(n > 4 AND ok)
+FROM (SELECT r.method, r.mode, r.status = 'ok' AS ok, t.n_joints AS n,
+             CASE r.mode WHEN 'ccp' THEN t.feasible_ccp WHEN 'links' THEN t.feasible_links END AS f
+      FROM runs r JOIN tasks t ON t.task_id = r.task_id)
+GROUP BY method, mode
+"""
+
+
+def standard(db: Path, suite: Path, seeds: Sequence[int], workers: int, fresh: bool, report_dir: Path,
+             progress: Progress) -> dict[str, Any]:
+    """The standard-suite study: the sweep (timed), its report, and the success and gap table."""
+    t0 = time.perf_counter()
+    tasks, gen = suites.load_tasks(suite)
+    t_gen = time.perf_counter() - t0
+    progress(f"standard: {len(tasks)} tasks generated in {t_gen:.0f} s")
+    cases, outcome = run_study(db, tasks, list(METHODS), seeds, {}, workers, fresh=fresh,
+                               case_timeout=CASE_TIMEOUT if workers else None)
+    wall = time.perf_counter() - t0
+    progress(f"standard: {len(cases)} cases, {outcome.skipped} already there, in {wall:.0f} s")
+    data = collect(db)
+    report.write_report(data, report_dir, lambda t: progress(f"report: {t}"))
+    split = {(m, d): rest for m, d, *rest in _query(db, _SPLIT_SQL)}
+    gap = {(r["method"], r["mode"]): r for r in data.gap}
+    rows = []
+    for r in data.summary:
+        g = (r["method"], r["mode"])
+        feas_n, feas_ok, inf_n, inf_ok, big_n, big_ok = split[g]
+        known, best = gap[g]["known"], gap[g]["best"]
+        rows.append([r["method"], r["mode"], r["runs"], _rate(r),
+                     _share(feas_ok, feas_n), _share(inf_ok, inf_n), _share(big_ok, big_n),
+                     _f(known["median"]), _f(known["p95"]), _f(known["max"]), _f(best["median"])])
+    feasible = _query(db, "SELECT SUM(feasible_ccp), SUM(feasible_links), SUM(n_joints = 4), SUM(n_joints > 4) "
+                          "FROM tasks")[0]
+    return {"rows": rows, "wall": wall, "generation": t_gen, "cases": len(cases), "skipped": outcome.skipped,
+            "workers": workers, "tasks": len(tasks), "feasible": feasible, "written": outcome.written,
+            "seeds": seeds}
+
+
+def _share(ok: int | None, n: int | None) -> str:
+    return "–" if not n else f"{ok}/{n}"
+
+
+STANDARD_HEADERS = ["method", "mode", "runs", "succeeded [%] (95 % Wilson)", "feasible 4-joint tasks",
+                    "infeasible ones", "5-/6-joint tasks", "median gap", "p95 gap", "max gap",
+                    "median gap to best (n > 4)"]
+
+
+def standard_block(out: dict[str, Any], suite: Path) -> str:
+    ccp, links, four, more = out["feasible"]
+    minutes, seconds = divmod(round(out["wall"]), 60)
+    seeds = out["seeds"]
+    took = (f"it took {minutes} min {seconds:02d} s on {out['workers']} local workers, generating the suite "
+            f"({out['generation']:.0f} s) included" if not out["skipped"] else
+            f"this run resumed a database holding {out['skipped']} of them, so its time says nothing")
+    w = out["written"]
+    try:
+        shown = suite.resolve().relative_to(ROOT)
+    except ValueError:
+        shown = suite
+    return ("### 3. The standard suite\n\n"
+            f"`python scripts/studies.py standard --workers {out['workers']}` sweeps `{shown}` ({out['tasks']} "
+            f"tasks: {four} with four joints, of which {ccp} are feasible in ccp mode and {links} in links mode; "
+            f"{more} with five or six joints) with every method in both modes, the GA over seeds "
+            f"{seeds[0]}–{seeds[-1]}, into `results/standard.sqlite`: {out['cases']} cases "
+            f"({w['ok']} ok, {w['failed']} failed, {w['error']} error, {w['timeout']} timeout); {took}. "
+            "The table and the figure are the report's (`python scripts/report.py results/standard.sqlite`); "
+            "the gap is Σ|Δθ| over the task's optimum in that mode, on the successful runs of the four-joint "
+            "tasks, and over the least total any method reached on the five- and six-joint ones.\n\n"
+            + markdown_table(STANDARD_HEADERS, out["rows"])
+            + "\n\n![optimality gap on the standard suite](docs/standard-gap.png)\n\n"
+            "The top of the report page (`results/standard-report/index.html`):\n\n"
+            "![the standard suite's report](docs/report-standard.png)")
+
+
+def screenshot(page: Path, png: Path, size: tuple[int, int] = SCREENSHOT,
+               max_bytes: int = SCREENSHOT_MAX_BYTES) -> None:
+    """The top ``size`` [px] of ``page`` in headless Chromium as a PNG, palette-reduced if above ``max_bytes``."""
+    from PIL import Image
+    from playwright.sync_api import sync_playwright
+
+    chromium = shutil.which("chromium") or "/usr/bin/chromium"
+    if not Path(chromium).exists():
+        raise MjRedundError("no chromium to take the report's screenshot with (--no-screenshot skips it)")
+    tmp = png.with_name(png.stem + ".tmp.png")
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
+        try:
+            view = browser.new_page(viewport={"width": size[0], "height": size[1]})
+            view.goto(page.resolve().as_uri(), wait_until="load")
+            view.screenshot(path=str(tmp), clip={"x": 0, "y": 0, "width": size[0], "height": size[1]})
+        finally:
+            browser.close()
+    image = Image.open(tmp).convert("RGB")
+    image.save(tmp, optimize=True)
+    if tmp.stat().st_size > max_bytes:
+        image.quantize(256, method=Image.Quantize.MEDIANCUT).save(tmp, optimize=True)
+    tmp.replace(png)
+
+
+# ------------------------------------------------------------------------------------------------ main
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("study", choices=[*STUDIES, "all"])
+    p.add_argument("--seeds", type=int, default=100, help="ga-seeds: seeds 0 … N−1 (default: %(default)s)")
+    p.add_argument("--standard-seeds", default="0-2", metavar="S",
+                   help="standard: the GA's seeds, e.g. 0-2 (default: %(default)s)")
+    p.add_argument("--workers", type=int, default=sweep.default_workers(),
+                   help="local worker processes; 0: in this process (default: every core, %(default)s)")
+    p.add_argument("--model", default=str(DEFAULT_MODEL), help="ga-seeds, sensitivity: the task (default: the paper's)")
+    p.add_argument("--suite", default=str(STANDARD_SUITE), help="standard: the suite (default: suites/standard.toml)")
+    p.add_argument("--results", default=str(ROOT / "results"), metavar="DIR",
+                   help="folder of the databases and the standard report (default: results/)")
+    p.add_argument("--fresh", action="store_true", help="delete the study's database first and run every case")
+    p.add_argument("--readme", default=str(README), help="README to write the blocks into (default: %(default)s)")
+    p.add_argument("--no-readme", action="store_true", help="print only")
+    p.add_argument("--no-screenshot", action="store_true", help="standard: no screenshot, no figure copied to docs/")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_main(PROG, lambda: _run(build_parser().parse_args(argv)))
+
+
+def _run(args: argparse.Namespace) -> int:
     def progress(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
-    try:
-        if args.seeds < 2 or args.workers < 1:
-            raise ParameterError("--seeds must be ≥ 2 and --workers ≥ 1")
-        load_arm(args.model)  # a bad model is refused before any work
-        headers, rows = ga_seeds(args.model, args.seeds, args.workers, progress)
-    except MjRedundError as exc:
-        print(f"studies.py: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("studies.py: interrupted", file=sys.stderr)
-        return 130
-    print(text_table(headers, rows))
+    if args.seeds < 2:
+        raise ParameterError(f"--seeds must be ≥ 2, it is {args.seeds}")
+    if args.workers < 0:
+        raise ParameterError(f"--workers must be ≥ 0, it is {args.workers}")
+    results = check_output_dir(args.results, "--results")
     if not args.no_readme:
-        cmd = "python scripts/studies.py ga-seeds" + (f" --seeds {args.seeds}" if args.seeds != 100 else "")
-        body = ("## The GA over seeds\n\n"
-                f"The GA over {args.seeds} seeds (0 … {args.seeds - 1}) on the paper's task, written by `{cmd}`: "
-                "the total joint displacement Σ|Δθ| of the successful runs against the single run of "
-                f"{PAPER_GA_TOTAL} rad that the paper reports (CCP mode) and the global optimum "
-                "(`--method optimal`).\n\n" + markdown_table(headers, rows))
-        write_readme_block(args.readme, "study-ga-seeds", body)
-        print(f"wrote the study-ga-seeds block of {args.readme}")
+        check_output_file(args.readme, "--readme")
+        if not Path(args.readme).is_file():
+            raise ParameterError(f"--readme: no such file: {args.readme}")
+    standard_seeds = sweep.parse_seeds(args.standard_seeds)
+    chosen = STUDIES if args.study == "all" else (args.study,)
+    paper = suites.load_tasks(args.model)[0] if {"ga-seeds", "sensitivity"} & set(chosen) else []
+    suite = Path(args.suite)
+    if "standard" in chosen:
+        suites.read_suite(suite)  # a bad suite is refused before any work
+
+    def write(name: str, body: str) -> None:
+        if not args.no_readme:
+            write_readme_block(args.readme, f"study-{name}", body)
+            print(f"wrote the study-{name} block of {args.readme}")
+
+    for study in chosen:
+        t0 = time.perf_counter()
+        if study == "ga-seeds":
+            headers, rows = ga_seeds(results / "ga-seeds.sqlite", paper, args.seeds, args.workers, args.fresh)
+            print(text_table(headers, rows))
+            write(study, ga_seeds_block(headers, rows, args.seeds))
+        elif study == "sensitivity":
+            out = sensitivity(results / "paper-sensitivity.sqlite", paper, args.workers, args.fresh)
+            print(text_table(SUMMARY_HEADERS, out["summary"]))
+            write(study, sensitivity_block(out))
+        else:
+            out = standard(results / "standard.sqlite", suite, standard_seeds, args.workers, args.fresh,
+                           results / "standard-report", progress)
+            print(text_table(STANDARD_HEADERS, out["rows"]))
+            if not args.no_screenshot:
+                docs = ROOT / "docs"
+                shutil.copyfile(results / "standard-report" / "gap.png", docs / "standard-gap.png")
+                screenshot(results / "standard-report" / "index.html", docs / "report-standard.png")
+                print(f"wrote {docs / 'standard-gap.png'} and {docs / 'report-standard.png'}")
+            write(study, standard_block(out, suite))
+        progress(f"{study}: done in {time.perf_counter() - t0:.0f} s")
     return 0
 
 

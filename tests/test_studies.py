@@ -1,0 +1,165 @@
+"""scripts/studies.py on tiny tasks: the figures it writes are those of the runs, grouped and ranked right."""
+
+from __future__ import annotations
+
+import importlib.util
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mjredund import suites
+from mjredund.errors import MjRedundError
+from mjredund.results import run_method
+from mjredund.solvers import make_params
+from mjredund.task import CLEARANCE_MODES, Problem
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("studies", ROOT / "scripts" / "studies.py")
+studies = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(studies)
+
+# One far-side task of 10 contour steps (feasible in both modes) and two of 8 anywhere (mostly not).
+ONE = """
+name = "one"
+seed = 3
+count = 1
+contour_steps = 10
+contour_start_deg = {uniform = [-15, 35]}
+"""
+TINY = """
+name = "tiny"
+seed = 7
+count = 2
+contour_steps = 8
+link_length = {uniform = [0.09, 0.13]}
+obstacle_radius = {uniform = [0.02, 0.04]}
+contour_start_deg = {uniform = [0, 360]}
+obstacle_bearing_deg = {uniform = [0, 360]}
+"""
+GRID = {"gpm-mxdc": {"psi_max": (0.2, 0.4)}, "gpm-rpf": {"eta": (0.3, 1.0, 3.0)}, "ga": {"population": (10, 20)}}
+
+
+@pytest.fixture(scope="module")
+def one(tmp_path_factory):
+    path = tmp_path_factory.mktemp("one") / "one.toml"
+    path.write_text(ONE)
+    return suites.load_tasks(path)[0]
+
+
+def _total(task, mode, method, overrides=None, seed=0):
+    problem = Problem(task.arm(), mode)
+    rec, _ = run_method(problem, method, make_params(method, overrides) if overrides else None, seed)
+    return rec["total_joint_displacement"] if rec["success"] else None
+
+
+@pytest.fixture(scope="module")
+def sensitivity(one, tmp_path_factory):
+    db = tmp_path_factory.mktemp("sens") / "sens.sqlite"
+    return studies.sensitivity(db, one, 0, True, ga_seeds=2, grids=studies.sensitivity_grids(GRID)), db
+
+
+def test_sensitivity_figures_are_the_runs(one, sensitivity):
+    out, _ = sensitivity
+    task = one[0]
+    detail = {(r[0], r[1], r[2]): r[3:] for r in out["detail"]}
+    # Every value of every parameter, under both ψ schedules for MXDC: 2·2 + 3 + 2.
+    assert len(detail) == 9
+    for mode, col in zip(CLEARANCE_MODES, (1, 3), strict=True):
+        assert detail["gpm-rpf", "eta", "1"][col] == f"{_total(task, mode, 'gpm-rpf', {'eta': 1.0}):.3f}"
+        const = _total(task, mode, "gpm-mxdc", {"psi_schedule": "constant", "psi_max": 0.2})
+        assert detail["gpm-mxdc", "psi_max (constant)", "0.2"][col] == f"{const:.3f}"
+        ga = [_total(task, mode, "ga", {"population": 10}, seed) for seed in (0, 1)]
+        assert detail["ga", "population", "10"][col - 1] == "2/2"
+        assert detail["ga", "population", "10"][col] == f"{np.mean(ga):.3f}"
+
+
+def test_sensitivity_best_value_and_its_standing(one, sensitivity):
+    out, _ = sensitivity
+    task = one[0]
+    h = studies.SUMMARY_HEADERS
+    for row in out["summary"]:
+        method, parameter, mode = row[:3]
+        col = 4 + 2 * CLEARANCE_MODES.index(mode)
+        got = {r[2]: float(r[col]) for r in out["detail"] if r[:2] == [method, parameter] and r[col] != "–"}
+        best = row[h.index("best value")]  # every run of the tiny task succeeds: the least mean wins
+        assert got[best] == min(got.values())  # (to the table's rounding: a tie may go either way)
+        assert row[h.index("Σ|Δθ| at best [rad]")] == f"{got[best]:.3f}"
+        optimum = _total(task, mode, "optimal")
+        assert float(row[h.index("best ÷ optimum")]) == pytest.approx(got[best] / optimum, abs=2e-3)  # both rounded
+        default = {"gpm-mxdc": "0.4", "gpm-rpf": "0.3"}.get(method) if "constant" not in parameter else None
+        assert row[h.index("at the default [rad]")] == (f"{got[default]:.3f}" if default else "–")
+        assert row[h.index("best − mink's best [rad]")] == "mink fails"  # mink is not in this grid
+
+
+def test_readme_block_replaced_in_place(sensitivity, tmp_path):
+    out, _ = sensitivity
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n\n<!-- study-sensitivity:start -->\nold\n<!-- study-sensitivity:end -->\n\nafter\n")
+    studies.write_readme_block(readme, "study-sensitivity", studies.sensitivity_block(out))
+    text = readme.read_text()
+    assert "old" not in text and text.endswith("\n\nafter\n") and "| gpm-rpf | eta | ccp |" in text
+
+
+def test_ga_seeds_against_single_runs(one, tmp_path):
+    headers, rows = studies.ga_seeds(tmp_path / "ga.sqlite", one, 3, 0, True)
+    for row in rows:
+        totals = [_total(one[0], row[0], "ga", seed=s) for s in range(3)]
+        assert row[headers.index("succeeded")] == 3
+        assert row[headers.index("mean Σ|Δθ| [rad]")] == f"{np.mean(totals):.3f}"
+        assert row[headers.index("min [rad]")] == f"{min(totals):.3f}"
+        assert row[headers.index("optimum [rad]")] == f"{_total(one[0], row[0], 'optimal'):.3f}"
+
+
+def test_a_database_of_another_plan_is_refused(one, tmp_path):
+    db = tmp_path / "s.sqlite"
+    studies.run_study(db, one, ["gpm-rpf"], [0], {}, 0, progress=False)
+    studies.run_study(db, one, ["gpm-rpf"], [0], {}, 0, progress=False)  # the same plan resumes
+    with pytest.raises(MjRedundError, match="another plan"):
+        studies.run_study(db, one, ["gpm-mxdc"], [0], {}, 0, progress=False)
+    studies.run_study(db, one, ["gpm-mxdc"], [0], {}, 0, fresh=True, progress=False)
+    con = sqlite3.connect(db)
+    assert {m for (m,) in con.execute("SELECT method FROM runs")} == {"gpm-mxdc"}
+    con.close()
+
+
+def test_standard_on_a_tiny_suite(tmp_path):
+    suite = tmp_path / "tiny.toml"
+    suite.write_text(TINY)
+    db = tmp_path / "std.sqlite"
+    out = studies.standard(db, suite, [0, 1], 0, True, tmp_path / "report", lambda _: None)
+    assert (tmp_path / "report" / "index.html").is_file()
+    con = sqlite3.connect(db)
+    feasible = dict(zip(CLEARANCE_MODES, con.execute("SELECT SUM(feasible_ccp), SUM(feasible_links) FROM tasks")
+                        .fetchone(), strict=True))
+    h = studies.STANDARD_HEADERS
+    by = {(r[0], r[1]): r for r in out["rows"]}
+    for (method, mode), row in by.items():
+        runs, ok = con.execute("SELECT count(*), SUM(status = 'ok') FROM runs WHERE method = ? AND mode = ?",
+                               (method, mode)).fetchone()
+        assert row[h.index("runs")] == runs == 2 * (2 if method == "ga" else 1)
+        assert row[h.index("succeeded [%] (95 % Wilson)")].startswith(f"{100 * ok / runs:.0f} (")
+        on_feasible = con.execute(
+            f"SELECT count(*), SUM(r.status = 'ok') FROM runs r JOIN tasks t USING (task_id) WHERE r.method = ? "
+            f"AND r.mode = ? AND t.feasible_{mode} = 1", (method, mode)).fetchone()
+        assert on_feasible[0] == feasible[mode] * (2 if method == "ga" else 1)
+        assert row[h.index("feasible 4-joint tasks")] == ("–" if not feasible[mode] else
+                                                          f"{on_feasible[1]}/{on_feasible[0]}")
+        if method == "optimal":  # feasibility is the optimum's verdict
+            assert on_feasible[1] == on_feasible[0]
+        assert row[h.index("infeasible ones")] in ("–", f"0/{(2 - feasible[mode]) * (2 if method == 'ga' else 1)}")
+    con.close()
+    block = studies.standard_block(out, suite)
+    assert f"{out['cases']} cases" in block and "local workers" in block
+
+
+@pytest.mark.parametrize("argv, words", [(["ga-seeds", "--seeds", "1"], "--seeds must be ≥ 2"),
+                                         (["standard", "--suite", "nope.toml"], "nope.toml"),
+                                         (["sensitivity", "--workers", "-1"], "--workers")])
+def test_bad_input_is_one_line_and_creates_nothing(argv, words, tmp_path, capsys):
+    results = tmp_path / "results"
+    assert studies.main([*argv, "--results", str(results), "--no-readme"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("studies.py: error: ") and words in err, err
+    assert not results.exists()
