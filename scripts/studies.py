@@ -34,8 +34,8 @@ from pathlib import Path
 from typing import Any
 
 from mjredund import report, resultsdb, suites, sweep
-from mjredund.cli import _Parser
-from mjredund.cli_support import check_output_dir, check_output_file, run_main
+from mjredund.cli_support import OneLineParser, check_output_dir, check_output_file, run_main
+from mjredund.cli_support import progress as say
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.model import DEFAULT_MODEL
 from mjredund.paper import PAPER_TOTALS
@@ -51,8 +51,9 @@ STUDIES = ("ga-seeds", "sensitivity", "standard")
 
 # The sensitivity grid: one parameter at a time, the others at their defaults (the paper's values).
 SENSITIVITY = {
-    "gpm-mxdc": {"psi_max": (0.05, 0.1, 0.2, 0.4, 0.8, 1.6)},  # under both schedules (MXDC_SCHEDULES)
-    "gpm-rpf": {"eta": (0.03, 0.1, 0.3, 1.0, 3.0, 10.0), "rho0": (0.01, 0.015, 0.02, 0.03, 0.04, 0.06)},
+    "gpm-mxdc": {"psi_max": (0.0, 0.03, 0.05, 0.1, 0.2, 0.4, 0.8)},  # under both schedules (MXDC_SCHEDULES)
+    "gpm-rpf": {"eta": (0.03, 0.05, 0.1, 0.3, 1.0, 3.0, 10.0),
+                "rho0": (0.01, 0.015, 0.0175, 0.02, 0.03, 0.04, 0.06)},
     "ga": {"population": (10, 20, 50, 100, 200), "max_generations": (5, 10, 20, 50, 100, 200)},
     "mink": {"posture_cost": (0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)},
 }
@@ -229,7 +230,8 @@ def sensitivity(db: Path, tasks: Sequence, workers: int, fresh: bool, *, ga_seed
             row: list[Any] = [method, parameter, _value(value)]
             for mode in CLEARANCE_MODES:
                 c = values[value].get(mode)
-                row += [f"{c['ok']}/{c['runs']}" if c else "–", _f(c["mean"]) if c else "–"]
+                row += ["–", "–"] if c is None else [f"{c['ok']}/{c['runs']}", _f(c["mean"]) if c["ok"] else
+                                                     f"fails at step {_steps(c['failed'])}"]
             detail.append(row)
         for mode in CLEARANCE_MODES:
             got = {v: c[mode] for v, c in values.items() if mode in c}
@@ -249,8 +251,18 @@ def sensitivity(db: Path, tasks: Sequence, workers: int, fresh: bool, *, ga_seed
                 "–" if method == "mink" else _f(b["mean"] - mink_best[mode]) if complete and mink_best[mode]
                 else "mink fails",
             ])
-    return {"summary": summary, "detail": detail, "optimum": optimum, "mink_best": mink_best,
-            "ga_seeds": ga_seeds, "runs": _query(db, "SELECT count(*) FROM runs")[0][0]}
+    headers = list(SUMMARY_HEADERS)
+    if not any(mink_best.values()):  # mink finished no circle: nothing to compare with
+        headers.pop()
+        summary = [row[:-1] for row in summary]
+    mink_failed = {}  # per mode where mink finished no circle: the steps where it stopped
+    for mode in CLEARANCE_MODES:
+        steps = [s for (m, _), vals in cells.items() if m == "mink" for c in vals.values() if mode in c
+                 for s in c[mode]["failed"] if s is not None]
+        if steps and not mink_best[mode]:
+            mink_failed[mode] = _steps((min(steps), max(steps)))
+    return {"headers": headers, "summary": summary, "detail": detail, "optimum": optimum, "mink_best": mink_best,
+            "mink_failed": mink_failed, "ga_seeds": ga_seeds, "runs": _query(db, "SELECT count(*) FROM runs")[0][0]}
 
 
 def _value(v: Any) -> str:
@@ -270,7 +282,9 @@ DETAIL_HEADERS = ["method", "parameter", "value", "ccp succeeded", "ccp Σ|Δθ|
 
 def sensitivity_block(out: dict[str, Any]) -> str:
     opt = out["optimum"]
-    mink = ", ".join(f"{m} {_f(v)} rad" if v else f"{m}: none" for m, v in out["mink_best"].items())
+    mink = "; ".join(f"{m} mode {_f(v)} rad" if v else
+                     f"{m} mode none, it stops at step {out['mink_failed'][m]} whatever the posture cost"
+                     if m in out["mink_failed"] else f"{m} mode not run" for m, v in out["mink_best"].items())
     return ("### 2. Parameter sensitivity on the paper's task\n\n"
             "`python scripts/studies.py sensitivity` sweeps one parameter at a time, the others at their "
             f"defaults (the paper's values), into `results/paper-sensitivity.sqlite` ({out['runs']} runs); "
@@ -279,7 +293,7 @@ def sensitivity_block(out: dict[str, Any]) -> str:
             "at every step instead of the paper's ramp ψ_max·k/n_g (`--param psi_schedule=constant`). The "
             f"optimum is {_f(opt['ccp'])} rad (ccp) and {_f(opt['links'])} rad (links); mink's best complete "
             f"circle: {mink}.\n\n"
-            + markdown_table(SUMMARY_HEADERS, out["summary"])
+            + markdown_table(out["headers"], out["summary"])
             + "\n\n<details><summary>Every value</summary>\n\n" + markdown_table(DETAIL_HEADERS, out["detail"])
             + "\n\n</details>")
 
@@ -389,7 +403,7 @@ def screenshot(page: Path, png: Path, size: tuple[int, int] = SCREENSHOT,
 # ------------------------------------------------------------------------------------------------ main
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("study", choices=[*STUDIES, "all"])
     p.add_argument("--seeds", type=int, default=100, help="ga-seeds: seeds 0 … N−1 (default: %(default)s)")
     p.add_argument("--standard-seeds", default="0-2", metavar="S",
@@ -413,7 +427,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     def progress(text: str) -> None:
-        print(text, file=sys.stderr, flush=True)
+        say(False, text)
 
     if args.seeds < 2:
         raise ParameterError(f"--seeds must be ≥ 2, it is {args.seeds}")
@@ -444,7 +458,7 @@ def _run(args: argparse.Namespace) -> int:
             write(study, ga_seeds_block(headers, rows, args.seeds))
         elif study == "sensitivity":
             out = sensitivity(results / "paper-sensitivity.sqlite", paper, args.workers, args.fresh)
-            print(text_table(SUMMARY_HEADERS, out["summary"]))
+            print(text_table(out["headers"], out["summary"]))
             write(study, sensitivity_block(out))
         else:
             out = standard(results / "standard.sqlite", suite, standard_seeds, args.workers, args.fresh,

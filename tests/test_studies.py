@@ -78,7 +78,7 @@ def test_sensitivity_figures_are_the_runs(one, sensitivity):
 def test_sensitivity_best_value_and_its_standing(one, sensitivity):
     out, _ = sensitivity
     task = one[0]
-    h = studies.SUMMARY_HEADERS
+    h = out["headers"]
     for row in out["summary"]:
         method, parameter, mode = row[:3]
         col = 4 + 2 * CLEARANCE_MODES.index(mode)
@@ -90,7 +90,7 @@ def test_sensitivity_best_value_and_its_standing(one, sensitivity):
         assert float(row[h.index("best ÷ optimum")]) == pytest.approx(got[best] / optimum, abs=2e-3)  # both rounded
         default = {"gpm-mxdc": "0.4", "gpm-rpf": "0.3"}.get(method) if "constant" not in parameter else None
         assert row[h.index("at the default [rad]")] == (f"{got[default]:.3f}" if default else "–")
-        assert row[h.index("best − mink's best [rad]")] == "mink fails"  # mink is not in this grid
+    assert h == studies.SUMMARY_HEADERS[:-1]  # mink is not in this grid: no column to compare with it
 
 
 def test_readme_block_replaced_in_place(sensitivity, tmp_path):
