@@ -10,7 +10,7 @@ ga-seeds     the GA over seeds 0 … N−1 on the paper's task in both clearance
 sensitivity  one parameter at a time on the paper's task: ψ_max under the paper's ramp ψ_max·k/n_g and
              a constant ψ for GPM-MXDC, η and ρ0 for GPM-RPF, population and generations for the GA (over
              seeds), the posture cost for mink; the best value of each against the optimum and mink
-             (results/paper-sensitivity.sqlite).
+             (results/paper-sensitivity.sqlite; its figure: docs/sensitivity.png).
 standard     suites/standard.toml, every method in both modes, GA seeds 0-2; its report is written to
              results/standard-report/, its screenshot to docs/report-standard.png and its gap figure to
              docs/standard-gap.png (results/standard.sqlite).
@@ -46,6 +46,7 @@ from mjredund.task import CLEARANCE_MODES
 PROG = "studies.py"
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+DOCS = ROOT / "docs"
 STANDARD_SUITE = ROOT / "suites" / "standard.toml"
 STUDIES = ("ga-seeds", "sensitivity", "standard")
 
@@ -261,8 +262,9 @@ def sensitivity(db: Path, tasks: Sequence, workers: int, fresh: bool, *, ga_seed
                  for s in c[mode]["failed"] if s is not None]
         if steps and not mink_best[mode]:
             mink_failed[mode] = _steps((min(steps), max(steps)))
+    runs = _query(db, "SELECT count(*) FROM runs")[0][0]
     return {"headers": headers, "summary": summary, "detail": detail, "optimum": optimum, "mink_best": mink_best,
-            "mink_failed": mink_failed, "ga_seeds": ga_seeds, "runs": _query(db, "SELECT count(*) FROM runs")[0][0]}
+            "mink_failed": mink_failed, "cells": {k: cells[k] for k in keys}, "ga_seeds": ga_seeds, "runs": runs}
 
 
 def _value(v: Any) -> str:
@@ -294,8 +296,65 @@ def sensitivity_block(out: dict[str, Any]) -> str:
             f"optimum is {_f(opt['ccp'])} rad (ccp) and {_f(opt['links'])} rad (links); mink's best complete "
             f"circle: {mink}.\n\n"
             + markdown_table(out["headers"], out["summary"])
+            + "\n\n![parameter sensitivity on the paper's task](docs/sensitivity.png)"
             + "\n\n<details><summary>Every value</summary>\n\n" + markdown_table(DETAIL_HEADERS, out["detail"])
             + "\n\n</details>")
+
+
+def sensitivity_figure(out: dict[str, Any], path: Path) -> None:
+    """One panel per method and parameter: the mean Σ|Δθ| of the successful runs against the value (×: no
+    run succeeded), the optimum dotted; mink, which finishes no circle, by the step where it stops."""
+    from matplotlib.figure import Figure
+
+    from mjredund.files import write_atomically
+    from mjredund.report_figures import method_colours
+
+    panels: dict[tuple[str, str], list[str]] = {}
+    for method, parameter in out["cells"]:
+        panels.setdefault((method, parameter.split(" ")[0]), []).append(parameter)
+    colours = method_colours(report.ordered(sorted({m for m, _ in panels}), report.METHOD_ORDER))
+    cols = 3
+    fig = Figure(figsize=(12, 3.3 * math.ceil(len(panels) / cols)), dpi=100, layout="constrained")
+    axes = fig.subplots(math.ceil(len(panels) / cols), cols, squeeze=False).ravel()
+    styles = {"ccp": ("-", "o"), "links": ("--", "s")}
+    for ax, ((method, name), parameters) in zip(axes, panels.items(), strict=False):
+        values = sorted({v for p in parameters for v in out["cells"][(method, p)]})
+        x = {v: i for i, v in enumerate(values)}
+        stops = method == "mink" and not any(out["mink_best"].values())
+        for p in parameters:
+            shade = colours[method] if "constant" not in p else "#17becf"
+            for mode in CLEARANCE_MODES:
+                ls, mk = styles[mode]
+                got = {v: c[mode] for v, c in sorted(out["cells"][(method, p)].items()) if mode in c}
+                label = f"{mode}" + (f", {p.split('(')[1].rstrip(')')}" if "(" in p else "")
+                if stops:
+                    ax.plot([x[v] for v in got], [got[v]["failed"][0] for v in got], ls=ls, marker=mk, color=shade,
+                            label=label)
+                    continue
+                ok = [v for v in got if got[v]["ok"]]
+                ax.plot([x[v] for v in ok], [got[v]["mean"] for v in ok], ls=ls, marker=mk, color=shade, label=label)
+                bad = [x[v] for v in got if not got[v]["ok"]]
+                ax.plot(bad, [0.04 + 0.05 * CLEARANCE_MODES.index(mode)] * len(bad), "x", color=shade, ms=8,
+                        transform=ax.get_xaxis_transform())
+        if not stops:
+            for mode in CLEARANCE_MODES:
+                if out["optimum"][mode]:
+                    ax.axhline(out["optimum"][mode], color="0.4", lw=1, ls=":" if mode == "ccp" else "-.")
+        default = _default(method, parameters[0])
+        if default in x:
+            ax.axvline(x[default], color="0.8", lw=6, zorder=0)
+        ax.set_xticks(range(len(values)), [_value(v) for v in values], fontsize=8)
+        ax.set_xlabel(name + " (grey band: the default)", fontsize=9)
+        ax.set_ylabel("step where it stops" if stops else "mean Σ|Δθ| [rad]", fontsize=9)
+        ax.set_title(f"{method}: {name}" + (" (finishes no circle)" if stops else ""), fontsize=10,
+                     color=colours[method])
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    for ax in axes[len(panels):]:
+        ax.set_visible(False)
+    fig.suptitle("Parameter sensitivity on the paper's task (× at the bottom: no run succeeded; grey dotted / "
+                 "dash-dotted: the optimum in ccp / links mode)", fontsize=11)
+    write_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
 
 
 # -------------------------------------------------------------------------------------------- standard
@@ -383,7 +442,7 @@ def screenshot(page: Path, png: Path, size: tuple[int, int] = SCREENSHOT,
 
     chromium = shutil.which("chromium") or "/usr/bin/chromium"
     if not Path(chromium).exists():
-        raise MjRedundError("no chromium to take the report's screenshot with (--no-screenshot skips it)")
+        raise MjRedundError("no chromium to take the report's screenshot with (--no-docs skips it)")
     tmp = png.with_name(png.stem + ".tmp.png")
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_FLAGS)
@@ -417,7 +476,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fresh", action="store_true", help="delete the study's database first and run every case")
     p.add_argument("--readme", default=str(README), help="README to write the blocks into (default: %(default)s)")
     p.add_argument("--no-readme", action="store_true", help="print only")
-    p.add_argument("--no-screenshot", action="store_true", help="standard: no screenshot, no figure copied to docs/")
+    p.add_argument("--no-docs", action="store_true",
+                   help="write no figure or screenshot into docs/ (the README blocks still name them)")
     return p
 
 
@@ -459,16 +519,18 @@ def _run(args: argparse.Namespace) -> int:
         elif study == "sensitivity":
             out = sensitivity(results / "paper-sensitivity.sqlite", paper, args.workers, args.fresh)
             print(text_table(out["headers"], out["summary"]))
+            if not args.no_docs:
+                sensitivity_figure(out, DOCS / "sensitivity.png")
+                print(f"wrote {DOCS / 'sensitivity.png'}")
             write(study, sensitivity_block(out))
         else:
             out = standard(results / "standard.sqlite", suite, standard_seeds, args.workers, args.fresh,
                            results / "standard-report", progress)
             print(text_table(STANDARD_HEADERS, out["rows"]))
-            if not args.no_screenshot:
-                docs = ROOT / "docs"
-                shutil.copyfile(results / "standard-report" / "gap.png", docs / "standard-gap.png")
-                screenshot(results / "standard-report" / "index.html", docs / "report-standard.png")
-                print(f"wrote {docs / 'standard-gap.png'} and {docs / 'report-standard.png'}")
+            if not args.no_docs:
+                shutil.copyfile(results / "standard-report" / "gap.png", DOCS / "standard-gap.png")
+                screenshot(results / "standard-report" / "index.html", DOCS / "report-standard.png")
+                print(f"wrote {DOCS / 'standard-gap.png'} and {DOCS / 'report-standard.png'}")
             write(study, standard_block(out, suite))
         progress(f"{study}: done in {time.perf_counter() - t0:.0f} s")
     return 0

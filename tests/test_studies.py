@@ -93,6 +93,12 @@ def test_sensitivity_best_value_and_its_standing(one, sensitivity):
     assert h == studies.SUMMARY_HEADERS[:-1]  # mink is not in this grid: no column to compare with it
 
 
+def test_sensitivity_figure(sensitivity, tmp_path):
+    out, _ = sensitivity
+    studies.sensitivity_figure(out, tmp_path / "s.png")
+    assert (tmp_path / "s.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_readme_block_replaced_in_place(sensitivity, tmp_path):
     out, _ = sensitivity
     readme = tmp_path / "README.md"
