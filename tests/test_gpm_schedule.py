@@ -10,28 +10,30 @@ from mjredund.solvers import gpm, make_params
 from mjredund.task import Problem
 
 
-def _z_ratio(params: gpm.MxdcParams, problem: Problem, k: int) -> float:
-    """z at step k over z at step n_g, on the same distances and gradient."""
-    d, grad = [0.02, 0.03], [[0.1, -0.2, 0.3, 0.05], [-0.1, 0.4, 0.0, 0.2]]
-    z = gpm.mxdc(params, problem)
-    return float(np.linalg.norm(z(d, grad, k)) / np.linalg.norm(z(d, grad, problem.steps)))
+def _gain(monkeypatch, problem: Problem, params: gpm.MxdcParams):
+    """The gain ψ(k) that solve_mxdc hands to the GPM walk."""
+    seen = {}
+
+    def capture(problem, criterion, gain, *rest):
+        seen["gain"] = gain
+
+    monkeypatch.setattr(gpm, "solve_gpm", capture)
+    gpm.solve_mxdc(problem, params)
+    return seen["gain"]
 
 
-def test_ramp_is_the_default_and_grows_with_k(arm):
+def test_ramp_is_the_default_and_grows_with_k(arm, monkeypatch):
     problem = Problem(arm)
     assert gpm.MxdcParams().psi_schedule == "ramp"
-    assert _z_ratio(gpm.MxdcParams(), problem, 30) == pytest.approx(30 / problem.steps)
-
-
-def test_constant_is_psi_max_at_every_step(arm):
-    problem = Problem(arm)
-    params = gpm.MxdcParams(psi_schedule="constant")
+    gain = _gain(monkeypatch, problem, gpm.MxdcParams(psi_max=0.3))
     for k in (1, 30, problem.steps):
-        assert _z_ratio(params, problem, k) == pytest.approx(1.0)
-    # At k = n_g both schedules give ψ_max.
-    d, grad = [0.02], [[0.1, -0.2, 0.3, 0.05]]
-    assert gpm.mxdc(params, problem)(d, grad, problem.steps) == gpm.mxdc(gpm.MxdcParams(), problem)(
-        d, grad, problem.steps)
+        assert gain(k) == pytest.approx(0.3 * k / problem.steps)
+
+
+def test_constant_is_psi_max_at_every_step(arm, monkeypatch):
+    problem = Problem(arm)
+    gain = _gain(monkeypatch, problem, gpm.MxdcParams(psi_max=0.3, psi_schedule="constant"))
+    assert [gain(k) for k in (1, 30, problem.steps)] == [0.3] * 3
 
 
 def test_constant_schedule_changes_the_path(arm):
@@ -40,6 +42,7 @@ def test_constant_schedule_changes_the_path(arm):
     const = gpm.solve_mxdc(problem, make_params("gpm-mxdc", {"psi_schedule": "constant"}))
     assert ramp.success and const.success
     assert not np.array_equal(ramp.q, const.q)
+    assert const.params["psi_schedule"] == "constant"
 
 
 def test_unknown_schedule_is_refused():
