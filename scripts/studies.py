@@ -410,8 +410,9 @@ STANDARD_HEADERS = ["method", "mode", "runs", "succeeded [%] (95 % Wilson)", "fe
 def standard_block(out: dict[str, Any], suite: Path) -> str:
     ccp, links, four, more = out["feasible"]
     minutes, seconds = divmod(round(out["wall"]), 60)
+    wall = f"{minutes} min {seconds:02d} s" if minutes else f"{seconds} s"
     seeds = out["seeds"]
-    took = (f"it took {minutes} min {seconds:02d} s on {out['workers']} local workers, generating the suite "
+    took = (f"it took {wall} on {out['workers']} local workers, generating the suite "
             f"({out['generation']:.0f} s) included" if not out["skipped"] else
             f"this run resumed a database holding {out['skipped']} of them, so its time says nothing")
     w = out["written"]
