@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjredund import chain_kernels as ck
-from mjredund.params import Params, integer, number
+from mjredund.params import Params, choice, integer, number
 from mjredund.solvers.base import Result, StepOutcome, walk
 from mjredund.task import Problem
 
@@ -48,6 +48,7 @@ class MxdcParams(Params):
     """GPM with the Maximum Distance Criterion.
 
     psi_max: ψ at k = n_g; ψ = psi_max·k/n_g (paper: 0.4), dimensionless (F is dimensionless).
+    psi_schedule: ramp, the paper's ψ = psi_max·k/n_g; constant, ψ = psi_max at every k.
     d_ref: length [m] that makes F = Σ d_ref/d dimensionless; None: the mode's d0.
     tol: pose accuracy aimed at within a step [m for x, y; rad for φ], well inside ε_d.
     max_iterations: eq. 8 plus pose corrections per step, at most.
@@ -55,6 +56,7 @@ class MxdcParams(Params):
     """
 
     psi_max: float = number(0.4, 0.0, 1e3)
+    psi_schedule: str = choice("ramp", ("ramp", "constant"))
     d_ref: float | None = number(None, 0.0, 10.0, low_open=True, unit="m", optional=True)
     tol: float = number(1e-6, 0.0, 1e-2, low_open=True, unit="m, rad")
     max_iterations: int = integer(20, 1, 10_000)
@@ -175,12 +177,13 @@ def solve_gpm(problem: Problem, criterion: int, gain, length: float, tol: float,
 
 
 def solve_mxdc(problem: Problem, params: MxdcParams | None = None, rng=None) -> Result:
-    """GPM with MXDC (paper §3.1.1): ψ_k = psi_max·k/n_g. ``rng`` is unused: the method is deterministic."""
+    """GPM with MXDC (paper §3.1.1): ψ_k = psi_max·k/n_g (or psi_max: ``psi_schedule``). ``rng`` is unused."""
     params = MxdcParams() if params is None else params
     d_ref = problem.d0 if params.d_ref is None else params.d_ref
     record = {**params.record(), "d_ref": d_ref}
-    return solve_gpm(problem, MXDC, lambda k: params.psi_max * k / problem.steps, d_ref, params.tol,
-                     params.max_iterations, params.max_null_step, "gpm-mxdc", record)
+    ramp = params.psi_schedule == "ramp"
+    return solve_gpm(problem, MXDC, lambda k: params.psi_max * (k / problem.steps if ramp else 1.0), d_ref,
+                     params.tol, params.max_iterations, params.max_null_step, "gpm-mxdc", record)
 
 
 def solve_rpf(problem: Problem, params: RpfParams | None = None, rng=None) -> Result:
