@@ -10,10 +10,11 @@ import pytest
 from mjredund import chain_kernels as ck
 from mjredund import kinematics
 from mjredund.clearance import MujocoProbe
+from mjredund.paper import PAPER_TOTALS
 from mjredund.solvers import ejm
 from mjredund.task import TOLERANCE, Problem, total_joint_displacement, wrap_angle
 
-PAPER_DISPLACEMENT = 19.3
+PAPER_DISPLACEMENT = PAPER_TOTALS["ejm"]
 
 
 def constraint(problem, q):

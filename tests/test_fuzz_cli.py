@@ -20,6 +20,8 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from mjredund.cli import main
+from mjredund.params import specs
+from mjredund.solvers import METHODS
 
 _EXAMPLES = os.environ.get("MJREDUND_FUZZ_EXAMPLES")
 SIMULATE = bool(os.environ.get("MJREDUND_FUZZ_SIM"))  # also simulate the fuzzed models (slower)
@@ -70,9 +72,8 @@ OPTIONS = {
     "--json": st.sampled_from(["r.json", "r.json", "r.json", "d/r.json", "d/e/r.json", "", "d/", ".", "r.json/",
                                "x" * 300 + ".json", "/sys/r.json", "/proc/r.json"]),
 }
-PARAMS = {"gpm-rpf": ["max_iterations", "tol", "eta", "rho0", "max_null_step"],
-          "gpm-mxdc": ["max_iterations", "tol", "psi_max", "d_ref", "max_null_step"],
-          "ejm": ["transpose_iterations", "iteration", "tol", "step_tol", "max_iterations", "max_iteration_step"]}
+# Every field of the cheap methods' parameters, from the registry (a new field is fuzzed too).
+PARAMS = {m: list(specs(METHODS[m].params)) for m in ("gpm-rpf", "gpm-mxdc", "ejm")}
 PARAM_VALUES = st.one_of(VALUES, st.sampled_from(["1", "2", "5", "1e-3", "0.5", "none", "newton", "transpose",
                                                   "true"]))
 

@@ -7,10 +7,10 @@ import pytest
 
 from mjredund import kinematics
 from mjredund.clearance import MujocoProbe
+from mjredund.paper import PAPER_TOTALS
 from mjredund.solvers import gpm
 from mjredund.task import TOLERANCE, Problem, wrap_angle
 
-PAPER_DISPLACEMENT = {"gpm-mxdc": 18.2, "gpm-rpf": 15.06}
 SOLVE = {"gpm-mxdc": gpm.solve_mxdc, "gpm-rpf": gpm.solve_rpf}
 
 
@@ -112,7 +112,7 @@ def check_seed_run(arm, result, mode, bound):
 def test_seed_task(arm, method, mode):
     result = SOLVE[method](Problem(arm, mode))
     # ccp mode: the paper's figure is the bound; links mode has no paper figure.
-    bound = PAPER_DISPLACEMENT[method] if mode == "ccp" else np.inf
+    bound = PAPER_TOTALS[method] if mode == "ccp" else np.inf
     check_seed_run(arm, result, mode, bound)
     assert len(result.step_times) == len(result.iterations) == 120
     assert result.iterations.min() >= 1
