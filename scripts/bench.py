@@ -18,7 +18,6 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mjredund import kinematics, simulate  # noqa: E402
@@ -50,6 +49,8 @@ def best_of(fn, repeats: int) -> float:
 def mj_call_time(arm, calls: int = 2000, repeats: int = 7) -> float:
     """One ``mj_kinematics`` + ``mj_comPos`` + ``mj_jacSite`` (the tool site) call on the arm's model [s],
     the best of ``repeats`` batches of ``calls``."""
+    import mujoco  # after mjredund, which chooses MuJoCo's GL backend before MuJoCo starts
+
     model, data = arm.model, arm.make_data()
     jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))
     site = arm.ee_site_id
