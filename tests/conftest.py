@@ -11,6 +11,17 @@ from mjredund import clearance, kinematics, task
 from mjredund.model import DEFAULT_MODEL, load_arm, load_arm_from_string
 
 SEED_XML = DEFAULT_MODEL.read_text()
+# Two tiny generated tasks: 8 contour steps keep every case of a sweep at a few milliseconds.
+TINY_SUITE = """
+name = "tiny"
+seed = 7
+count = 2
+contour_steps = 8
+link_length = {uniform = [0.09, 0.13]}
+obstacle_radius = {uniform = [0.02, 0.04]}
+contour_start_deg = {uniform = [0, 360]}
+obstacle_bearing_deg = {uniform = [0, 360]}
+"""
 
 
 def five_link_xml() -> str:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import TINY_SUITE
 
 from mjredund import suites
 from mjredund.errors import MjRedundError
@@ -27,16 +28,6 @@ seed = 3
 count = 1
 contour_steps = 10
 contour_start_deg = {uniform = [-15, 35]}
-"""
-TINY = """
-name = "tiny"
-seed = 7
-count = 2
-contour_steps = 8
-link_length = {uniform = [0.09, 0.13]}
-obstacle_radius = {uniform = [0.02, 0.04]}
-contour_start_deg = {uniform = [0, 360]}
-obstacle_bearing_deg = {uniform = [0, 360]}
 """
 GRID = {"gpm-mxdc": {"psi_max": (0.2, 0.4)}, "gpm-rpf": {"eta": (0.3, 1.0, 3.0)}, "ga": {"population": (10, 20)}}
 
@@ -132,7 +123,7 @@ def test_a_database_of_another_plan_is_refused(one, tmp_path):
 
 def test_standard_on_a_tiny_suite(tmp_path):
     suite = tmp_path / "tiny.toml"
-    suite.write_text(TINY)
+    suite.write_text(TINY_SUITE)
     db = tmp_path / "std.sqlite"
     out = studies.standard(db, suite, [0, 1], 0, True, tmp_path / "report", lambda _: None)
     assert (tmp_path / "report" / "index.html").is_file()

@@ -12,22 +12,13 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import TINY_SUITE
 
 from mjredund import cli, resultsdb, solvers, suites, sweep, sweep_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
-# Two tiny generated tasks: 8 contour steps keep every case at a few milliseconds.
-SUITE = """
-name = "tiny"
-seed = 7
-count = 2
-contour_steps = 8
-link_length = {uniform = [0.09, 0.13]}
-obstacle_radius = {uniform = [0.02, 0.04]}
-contour_start_deg = {uniform = [0, 360]}
-obstacle_bearing_deg = {uniform = [0, 360]}
-"""
+SUITE = TINY_SUITE
 SWEEP = ["--methods", "gpm-rpf,ga", "--seeds", "0-1", "--quiet"]
 # Every column but the times and the host: what must agree bit for bit wherever a case ran.
 FIGURES = ["run_key", "task_id", "method", "mode", "seed", "params", "status", "version", "joint_references",
