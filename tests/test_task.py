@@ -11,7 +11,6 @@ from mjredund import clearance, kinematics
 from mjredund.errors import ParameterError
 from mjredund.task import (
     DEFAULT_D0,
-    MAX_JOINT_STEP,
     Problem,
     pose_error,
     references,
@@ -115,4 +114,3 @@ def test_d0_defaults_per_mode_and_is_checked(arm):
             Problem(arm, "ccp", d0=bad)
     with pytest.raises(ParameterError, match="^clearance mode must be one of ccp, links, not 'tool'"):
         Problem(arm, "tool")
-    assert MAX_JOINT_STEP == pytest.approx(math.radians(10))

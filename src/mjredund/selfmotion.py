@@ -12,6 +12,7 @@ import numpy as np
 
 from mjredund.errors import MjRedundError
 from mjredund.model import Arm
+from mjredund.task import wrap_angle
 
 POSE_DOF = 3  # (x, y, φ) in the plane
 BRANCHES = (1.0, -1.0)  # elbow sign of θ3
@@ -98,7 +99,7 @@ def holding(arm: Arm, pose: np.ndarray, joint: int, value: np.ndarray) -> tuple[
         s1 = gamma - np.arctan2(u[:, 1], u[:, 0])[:, None]
         p3 = radius[:, None, None] * np.stack([np.cos(gamma), np.sin(gamma)], axis=-1)
         s3 = np.arctan2(wrist[1] - p3[..., 1], wrist[0] - p3[..., 0])
-        q3 = np.remainder(s3 - (s1 + value[:, None]) + np.pi, 2 * np.pi) - np.pi
+        q3 = wrap_angle(s3 - (s1 + value[:, None]))
     elif joint == 3:  # θ4 fixes link 3's direction, hence joint 3
         s3 = phi - value
         p3 = wrist - l3 * np.stack([np.cos(s3), np.sin(s3)], axis=-1)  # (S, 2), from the base
@@ -106,7 +107,7 @@ def holding(arm: Arm, pose: np.ndarray, joint: int, value: np.ndarray) -> tuple[
         s1 = s1[:, 0, :]
         p2 = l1 * np.stack([np.cos(s1), np.sin(s1)], axis=-1)
         s2 = np.arctan2(p3[:, None, 1] - p2[..., 1], p3[:, None, 0] - p2[..., 0])
-        q3 = np.remainder(s3[:, None] - s2 + np.pi, 2 * np.pi) - np.pi
+        q3 = wrap_angle(s3[:, None] - s2)
     else:
         raise ValueError(f"joint must be 0 … 3, not {joint}")
     elbow = np.where(q3 >= 0.0, 1.0, -1.0)

@@ -23,7 +23,7 @@ import numpy as np
 from mjredund import clearance, kinematics, selfmotion
 from mjredund.errors import MjRedundError, ModelError
 from mjredund.model import Arm, load_arm, load_arm_from_string
-from mjredund.task import DEFAULT_D0, pose_error, references
+from mjredund.task import DEFAULT_D0, pose_error, references, wrap_angle
 
 LINK_RADIUS = 0.005  # [m] capsule radius of every link (models/README.md)
 OBSTACLE_HALF_HEIGHT = 0.1  # [m]
@@ -335,7 +335,7 @@ def choose_home(arm: Arm, margin: float, rng: np.random.Generator, rule: str = "
     if not clear.any():
         return None
     home = q[int(np.argmax(spare))] if rule == "widest" else q[clear][int(rng.integers(int(clear.sum())))]
-    return np.remainder(home + math.pi, 2 * math.pi) - math.pi  # joint angles in [−π, π)
+    return wrap_angle(home)  # joint angles in [−π, π)
 
 
 def _gauss_newton_homes(arm: Arm, pose: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -36,7 +36,7 @@ from mjredund import clearance, selfmotion
 from mjredund.errors import ParameterError
 from mjredund.params import Params, flag, integer, number
 from mjredund.solvers.base import Result
-from mjredund.task import LINK_TOUCH_MARGIN, MAX_JOINT_STEP, TOOL_CLEARANCE, Problem
+from mjredund.task import LINK_TOUCH_MARGIN, MAX_JOINT_STEP, TOOL_CLEARANCE, Problem, wrap_angle
 
 # The programme keeps ~150 bytes per (step, θ1 node, off-grid slot), measured: this bounds it near 2 GiB.
 MAX_PROGRAMME_CELLS = 12_000_000
@@ -90,10 +90,6 @@ class Plan:
     passes: int  # tube programmes run by the refinement
     failed_step: int | None = None
     message: str = "ok"
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 @dataclass(frozen=True, eq=False)
@@ -182,7 +178,7 @@ def _unwrap_path(home: np.ndarray, q: np.ndarray, ranges: np.ndarray) -> np.ndar
     path = np.empty((len(q) + 1, len(home)))
     path[0] = home
     for k in range(len(q)):
-        path[k + 1] = path[k] + _wrap(q[k] - path[k])
+        path[k + 1] = path[k] + wrap_angle(q[k] - path[k])
     low = ranges[0]
     inside = np.isfinite(low)
     path[1:, inside] = low[inside] + np.mod(q[:, inside] - low[inside], 2 * np.pi)
