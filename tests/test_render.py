@@ -231,9 +231,7 @@ def test_bad_arguments_are_refused_with_exact_messages(arm, rollout, tmp_path):
 
 
 def test_model_without_top_camera_gets_a_fitted_view(gl, arm, rollout):
-    xml = DEFAULT_MODEL.read_text()
-    start = xml.index('<camera name="top"')
-    other = load_arm_from_string(xml[:start] + xml[xml.index("/>", start) + 2:])
+    other = load_arm_from_string(without_top_camera(DEFAULT_MODEL.read_text()))
     size = (320, 240)
     image = render.frame_at(other, rollout, 0.0, size=size)
     model, camera = render._view(other, [rollout])
@@ -254,3 +252,56 @@ def test_model_without_top_camera_gets_a_fitted_view(gl, arm, rollout):
         corners = [render_helpers.pixel_of(renderer.scene, [x, y, 0], size) for x in (lo[0], hi[0])
                    for y in (lo[1], hi[1])]
     assert all(0 <= c[0] < size[0] and 0 <= c[1] < size[1] for c in corners)
+
+
+def without_top_camera(xml: str) -> str:
+    start = xml.index('<camera name="top"')
+    return xml[:start] + xml[xml.index("/>", start) + 2:]
+
+
+def test_fitted_view_frames_the_obstacle_and_arm_on_this_mujoco(gl, arm, rollout):
+    # The orthographic extent MuJoCo builds for the fitted camera is the one asked for, whatever the
+    # MuJoCo version reads into fovy (an extent up to 4.0, an angle from 4.1).
+    other = load_arm_from_string(without_top_camera(DEFAULT_MODEL.read_text()))
+    model, camera = render._view(other, [rollout])
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    scene = mujoco.MjvScene(model, maxgeom=100)
+    mujoco.mjv_updateScene(model, data, mujoco.MjvOption(), mujoco.MjvPerturb(), camera,
+                           mujoco.mjtCatBit.mjCAT_ALL, scene)
+    extent = scene.camera[0].frustum_top - scene.camera[0].frustum_bottom
+    pts = kinematics.joint_positions(other, rollout.qpos).reshape(-1, 2)
+    aspect = model.vis.global_.offwidth / model.vis.global_.offheight
+    span = np.ptp(np.vstack([pts, other.obstacle_centre - other.obstacle_radius,
+                             other.obstacle_centre + other.obstacle_radius]), axis=0) + 2 * render._FIT_MARGIN
+    assert extent == pytest.approx(max(span[1], span[0] / aspect), rel=1e-6)
+
+
+def test_a_camera_that_shows_nothing_fails_the_render_and_writes_no_video(gl, tmp_path, monkeypatch, capsys):
+    from mjredund.cli import main
+
+    monkeypatch.chdir(tmp_path)
+
+    xml = DEFAULT_MODEL.read_text().replace('name="contour_steps" data="120"', 'name="contour_steps" data="4"')
+    start = xml.index('<camera name="top"')
+    away = xml[:start] + '<camera name="top" pos="5 5 1" xyaxes="1 0 0 0 1 0" projection="orthographic" ' \
+        'fovy="0.4"/>' + xml[xml.index("/>", start) + 2:]
+    path = tmp_path / "away.xml"
+    path.write_text(away)
+    out = tmp_path / "videos"
+    code = main(["--method", "gpm-rpf", "--model", str(path), "--render", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1
+    assert err == ["render: FAILED: the first frame of camera 'top' shows neither the obstacle nor the arm; "
+                   "no video written (add a camera named 'top' that frames the arm and the obstacle)"]
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["away.xml"]
+
+
+def test_a_camera_that_misses_only_the_obstacle_is_named(gl, arm, rollout):
+    xml = DEFAULT_MODEL.read_text()
+    start = xml.index('<camera name="top"')
+    # Looking at the base from close by: the links near the base fill the view, the obstacle is outside.
+    near = xml[:start] + '<camera name="top" pos="0 0 1" xyaxes="1 0 0 0 1 0" projection="orthographic" ' \
+        'fovy="0.05"/>' + xml[xml.index("/>", start) + 2:]
+    with pytest.raises(render.BlankVideoError, match="^the first frame of camera 'top' does not show the obstacle$"):
+        render.frame_at(load_arm_from_string(near), rollout, 0.0, size=(320, 240))

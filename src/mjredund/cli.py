@@ -114,12 +114,21 @@ def _run(args: argparse.Namespace) -> int:
             print(f"wrote {write_executed(args.trajectory, arm, rollouts[methods[0]], problem.clearance)}")
         else:  # the method failed at step 1: there is no motion to record
             _progress(args, f"{methods[0]}: no executed motion to write to {args.trajectory}")
+    blank = None
     if args.render:
-        _render(args, arm, problem, records, rollouts)
+        from mjredund.render import BlankVideoError
+
+        try:
+            _render(args, arm, problem, records, rollouts)
+        except BlankVideoError as exc:  # the motion is sound, its video would show nothing: not written
+            blank = str(exc)
     failed = [r for r in records if not r["success"]]
     for r in failed:
         print(f"{r['method']}: FAILED: {r['message']}", file=sys.stderr)
-    return 1 if failed else 0
+    if blank is not None:
+        print(f"render: FAILED: {blank}; no video written (add a camera named 'top' that frames the arm "
+              "and the obstacle)", file=sys.stderr)
+    return 1 if failed or blank is not None else 0
 
 
 def _check_options(args: argparse.Namespace) -> tuple[list[str], Any]:

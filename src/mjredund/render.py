@@ -162,6 +162,8 @@ def render_comparison(arm: Arm, rollouts: Mapping[str, Rollout], path: str | Pat
             # One legend is enough: it goes in the first tile.
             tiles = [_Tile(arm, renderer, camera, r, name, captions.get(name, ""), fps, legend=j == 0)
                      for j, (name, r) in enumerate(rollouts.items())]
+            for tile_ in tiles:
+                tile_.check_visible()
             canvas = np.full((rows * height, cols * width, 3), 235, dtype=np.uint8)  # empty cells grey
             if captions and len(tiles) < rows * cols:  # the first spare cell lists the final figures
                 row, col = divmod(len(tiles), cols)
@@ -190,7 +192,9 @@ def frame_at(arm: Arm, rollout: Rollout, t: float, *, label: str = "", caption: 
     check_gl()
     model, camera = _view(arm, [rollout])
     with mujoco.Renderer(model, height, width) as renderer:
-        return _Tile(arm, renderer, camera, rollout, label, caption, fps).frame(t).copy()
+        tile = _Tile(arm, renderer, camera, rollout, label, caption, fps)
+        tile.check_visible()
+        return tile.frame(t).copy()
 
 
 def frame_rate(arm: Arm, rollout: Rollout, *, frames: int = 120, size: tuple[int, int] = DEFAULT_SIZE) -> float:
@@ -206,6 +210,10 @@ def frame_rate(arm: Arm, rollout: Rollout, *, frames: int = 120, size: tuple[int
         for t in times:
             tile.frame(float(t))
         return frames / (time.perf_counter() - start)
+
+
+class BlankVideoError(RuntimeError):
+    """A video whose camera does not show the arm or the obstacle: rendered, but showing nothing."""
 
 
 class _Tile:
@@ -244,6 +252,24 @@ class _Tile:
         self.font = _font(max(10, renderer.height // 26))
         self.bold = _font(max(10, renderer.height // 26), bold=True)
         self.small = _font(max(9, renderer.height // 32))
+
+    def check_visible(self) -> None:
+        """BlankVideoError unless the first frame shows the obstacle and at least one link (MuJoCo's
+        segmentation render of the same camera: what each pixel shows)."""
+        self._pose(0)
+        self.renderer.enable_segmentation_rendering()
+        try:
+            self.renderer.update_scene(self.data, self.camera, self.option)
+            seg = self.renderer.render()
+        finally:
+            self.renderer.disable_segmentation_rendering()
+        shown = set(np.unique(seg[..., 0][seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM]).tolist())
+        missing = [what for what, ids in (("the obstacle", [self.arm.obstacle_geom_id]),
+                                          ("the arm", self.arm.link_geom_ids.tolist())) if not shown & set(ids)]
+        if missing:
+            view = f"camera '{self.camera}'" if isinstance(self.camera, str) else "the fitted top view"
+            raise BlankVideoError(f"the first frame of {view} shows neither {' nor '.join(missing)}"
+                                  if len(missing) > 1 else f"the first frame of {view} does not show {missing[0]}")
 
     def _sample(self, t: np.ndarray | float) -> np.ndarray:
         idx = np.searchsorted(self.rollout.time, t, side="right") - 1
@@ -350,15 +376,41 @@ def _view(arm: Arm, rollouts) -> tuple[mujoco.MjModel, str | mujoco.MjvCamera]:
                      arm.obstacle_centre + arm.obstacle_radius])
     lo, hi = pts.min(axis=0) - _FIT_MARGIN, pts.max(axis=0) + _FIT_MARGIN
     aspect = arm.model.vis.global_.offwidth / arm.model.vis.global_.offheight
-    # A free orthographic camera's vertical extent is the model's global fovy [m]: set it on a copy.
-    model = copy.copy(arm.model)
-    model.vis.global_.fovy = max(hi[1] - lo[1], (hi[0] - lo[0]) / aspect)
+    model = copy.copy(arm.model)  # the fitted fovy goes on a copy
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.orthographic = 1
     cam.lookat[:] = [*(0.5 * (lo + hi)), 0.0]
     cam.distance, cam.elevation, cam.azimuth = 1.0, -90.0, 90.0  # looking down, x right, y up
+    _fit_orthographic(model, cam, max(hi[1] - lo[1], (hi[0] - lo[0]) / aspect))
     return model, cam
+
+
+def _fit_orthographic(model: mujoco.MjModel, cam: mujoco.MjvCamera, extent: float) -> None:
+    """Set the model's global fovy so that the free orthographic ``cam`` shows ``extent`` [m] from bottom
+    to top.
+
+    MuJoCo has read that fovy two ways: up to 4.0 as the extent itself [m], from 4.1 as an angle [°]
+    whose tangent at the camera's distance gives the extent. Each reading is tried and the one whose
+    frustum MuJoCo actually builds has the extent is kept, so a third reading fails here, in words,
+    rather than as blank frames.
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
+    scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 1)
+    option, perturb = mujoco.MjvOption(), mujoco.MjvPerturb()
+    shown = []
+    for fovy in (extent, math.degrees(2.0 * math.atan(0.5 * extent / cam.distance))):
+        model.vis.global_.fovy = fovy
+        mujoco.mjv_updateScene(model, data, option, perturb, cam, mujoco.mjtCatBit.mjCAT_ALL, scene)
+        frustum = scene.camera[0]
+        shown.append(float(frustum.frustum_top - frustum.frustum_bottom))
+        if abs(shown[-1] - extent) <= 1e-6 * extent:
+            return
+    raise MjRedundError(f"cannot fit a top view to the motion: MuJoCo {mujoco.__version__}'s orthographic camera "
+                        f"shows {shown[0]:.4g} m or {shown[1]:.4g} m instead of {extent:.4g} m; add a camera "
+                        f"named '{CAMERA}' to the model")
 
 
 def _add_geom(scene: mujoco.MjvScene, gtype, size, pos, rgba) -> mujoco.MjvGeom | None:
