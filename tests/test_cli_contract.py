@@ -260,7 +260,7 @@ def test_sigint_while_rendering_in_a_real_process(scratch, gl):
             break
     proc.send_signal(signal.SIGINT)
     rest = proc.stderr.read()
-    code = proc.wait(timeout=120)
+    code = proc.wait(timeout=300)
     assert "rendering video" in lines[-1], lines
     assert code == 130 and rest == "run.py: interrupted\n", rest
     assert created(scratch) == []

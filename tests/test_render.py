@@ -99,7 +99,7 @@ def test_check_gl_fails_with_the_message_when_no_backend_works():
     code = ("import sys\nfrom mjredund import render, MjRedundError\n"
             "try:\n    render.check_gl()\nexcept MjRedundError as e:\n    print(e)\n    sys.exit(3)\n")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         timeout=60)
+                         timeout=300)
     assert out.returncode == 3, out.stderr
     lines = out.stdout.strip().splitlines()
     assert len(lines) == 1
@@ -113,7 +113,7 @@ def test_check_gl_says_when_mujoco_was_imported_before_mjredund():
     code = ("import sys, mujoco\nfrom mjredund import render, MjRedundError\n"
             "try:\n    render.check_gl()\nexcept MjRedundError as e:\n    print(e)\n    sys.exit(3)\n")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         timeout=60)
+                         timeout=300)
     assert out.returncode == 3, out.stderr
     assert ("(mujoco was imported before MUJOCO_GL was set and loaded glfw; import mjredund first)"
             in out.stdout)

@@ -80,10 +80,12 @@ def test_serial_sweep_has_the_product_and_the_feasibility(serial_db):
 
 def test_local_workers_give_the_same_rows_and_record_broken_cases(suite_file, serial_db, tmp_path):
     db = tmp_path / "local.sqlite"
-    argv = ["--tasks", str(suite_file), "--db", str(db), "--workers", "2", "--methods",
-            "gpm-rpf,ga,test-raise,test-crash,test-slow", "--seeds", "0-1", "--plugin", "sweep_hooks",
-            "--modes", "ccp", "--case-timeout", "1", "--quiet"]
-    assert sweep_cli.main(argv) == 0
+    common = ["--tasks", str(suite_file), "--db", str(db), "--workers", "2", "--seeds", "0-1", "--plugin",
+              "sweep_hooks", "--modes", "ccp", "--quiet"]
+    # The real cases under a timeout that no machine, however busy, reaches (the timeout machinery is on
+    # but never fires), then the case that sleeps for 120 s under a timeout of 1 s.
+    assert sweep_cli.main([*common, "--methods", "gpm-rpf,ga,test-raise,test-crash", "--case-timeout", "900"]) == 0
+    assert sweep_cli.main([*common, "--methods", "test-slow", "--case-timeout", "1"]) == 0
     assert rows(db, "method IN ('gpm-rpf', 'ga')") == rows(serial_db, "mode = 'ccp'")
     assert tasks_table(db) == tasks_table(serial_db)
     con = sqlite3.connect(db)
@@ -156,7 +158,7 @@ def test_ctrl_c_exits_130_and_keeps_the_rows(suite_file, serial_db, tmp_path):
          "--methods", "gpm-rpf,test-slow", "--workers", "1", "--plugin", "sweep_hooks", "--quiet"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 600  # a hang detector, not a speed limit
         count = 0
         while count < 2 and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.05)
@@ -165,7 +167,7 @@ def test_ctrl_c_exits_130_and_keeps_the_rows(suite_file, serial_db, tmp_path):
             con.close()
         assert count >= 2, "no rows before the slow case"
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()

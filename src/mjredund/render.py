@@ -398,12 +398,11 @@ def _fit_orthographic(model: mujoco.MjModel, cam: mujoco.MjvCamera, extent: floa
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     mujoco.mj_camlight(model, data)
-    scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 1)
-    option, perturb = mujoco.MjvOption(), mujoco.MjvPerturb()
+    scene = mujoco.MjvScene(model, maxgeom=0)  # only its cameras are built
     shown = []
     for fovy in (extent, math.degrees(2.0 * math.atan(0.5 * extent / cam.distance))):
         model.vis.global_.fovy = fovy
-        mujoco.mjv_updateScene(model, data, option, perturb, cam, mujoco.mjtCatBit.mjCAT_ALL, scene)
+        mujoco.mjv_updateCamera(model, data, cam, scene)
         frustum = scene.camera[0]
         shown.append(float(frustum.frustum_top - frustum.frustum_bottom))
         if abs(shown[-1] - extent) <= 1e-6 * extent:
