@@ -2,7 +2,8 @@
 """Reproduction table: the paper's figures against ours, per method and clearance mode.
 
 Every figure is recomputed by MuJoCo from the joint references (results.reference_record); the table is
-printed and written as Markdown into README.md between the reproduction markers.
+printed, and with --readme written as Markdown into README.md between the reproduction markers. Exit 1
+when a method failed, each failure one line on stderr (METHOD: FAILED: step k: ...).
 """
 
 import argparse
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjredund.cli_support import check_output_file, run_main
+from mjredund.cli_support import check_output_file, report_failures, run_main
 from mjredund.files import write_json
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.paper import PAPER_TOTALS
@@ -64,7 +65,7 @@ def main(argv=None) -> int:
     p.add_argument("--model", default=str(DEFAULT_MODEL))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", metavar="PATH", help="also write every record as JSON")
-    p.add_argument("--no-readme", action="store_true", help="print only; leave README.md alone")
+    p.add_argument("--readme", action="store_true", help="also write the table into README.md")
     args = p.parse_args(argv)
     if args.json is not None:
         check_output_file(args.json, "--json")
@@ -73,13 +74,13 @@ def main(argv=None) -> int:
     print(text_table(HEADERS, table))
     if args.json:
         write_json(args.json, records)
-    if not args.no_readme:
+    if args.readme:
         failures = [f"- {r['method']} ({r['clearance_mode']}): {r['message']}" for r in records if not r["success"]]
         notes = ("\n\nWhere a method failed, the walk stopped it at the first requirement it broke:\n\n"
                  + "\n".join(failures)) if failures else ""
         write_readme_block(ROOT / "README.md", "reproduction", markdown_table(HEADERS, table) + notes)
         print("README.md: reproduction table updated")
-    return 0 if all(r["success"] for r in records) else 1
+    return 1 if report_failures(records) else 0
 
 
 if __name__ == "__main__":

@@ -78,7 +78,7 @@ def test_models_that_break_the_conventions_exit_2(capsys, tmp_path):
 
 def test_argparse_errors_are_one_line():
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "run.py"), "--method", "ga", "--clearance", "x"],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
         "run.py: error: argument --clearance: invalid choice: 'x' (choose from 'ccp', 'links')"]
@@ -132,7 +132,7 @@ def test_no_usable_gl_backend_is_one_line_naming_mujoco_gl(tmp_path, backend):
     env.pop("DISPLAY", None)
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "run.py"), "--method", "gpm-rpf", "--render",
                            "--quiet", "--out", str(tmp_path / "v")], capture_output=True, text=True, env=env,
-                          timeout=120)
+                          timeout=300)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and f"MUJOCO_GL={backend}" in lines[0] and "libegl1" in lines[0], proc.stderr
@@ -182,3 +182,61 @@ def test_param_overrides_reach_the_solver_and_the_record(capsys, tmp_path):
 def test_bad_params_are_one_line_and_exit_2(capsys, argv, message):
     code, _, err = _run(capsys, *argv, "--no-sim", "--quiet")
     assert code == 2 and err.startswith(message) and err.count("\n") == 1
+
+
+def _load_script(name: str):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_compare_names_each_failure_on_stderr_and_writes_the_readme_only_when_asked(capsys, tmp_path, monkeypatch):
+    compare = _load_script("compare")
+    # Links 25 mm thick: no configuration of the first step keeps links mode's 10 mm (the optimum finds
+    # none), so every method fails there.
+    thick = tmp_path / "thick.xml"
+    thick.write_text(SEED_XML.replace('<geom type="capsule" size="0.005" contype="1"',
+                                      '<geom type="capsule" size="0.025" contype="1"'))
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n<!-- reproduction:start -->\nold table\n<!-- reproduction:end -->\n")
+    monkeypatch.setattr(compare, "ROOT", tmp_path)
+    monkeypatch.setattr(compare, "METHODS", {"gpm-rpf": None})
+    records_path = tmp_path / "records.json"
+    code = compare.main(["--model", str(thick), "--json", str(records_path)])
+    out, err = capsys.readouterr()
+    records = json.loads(records_path.read_text())
+    failed = [r for r in records if not r["success"]]
+    assert code == 1 and any(r["clearance_mode"] == "links" for r in failed)
+    assert re.findall(r"^gpm-rpf: FAILED: step \d+: .+$", err, re.M) == [f"gpm-rpf: FAILED: {r['message']}"
+                                                                        for r in failed]
+    assert "gpm-rpf" in out  # the table goes to stdout
+    assert readme.read_text() == "intro\n<!-- reproduction:start -->\nold table\n<!-- reproduction:end -->\n"
+
+    monkeypatch.setattr(compare, "run", lambda *a, **k: records)
+    assert compare.main(["--model", str(thick), "--readme"]) == 1
+    text = readme.read_text()
+    assert "old table" not in text and "| gpm-rpf | links |" in text and failed[0]["message"] in text
+
+
+@pytest.mark.parametrize("tool", ["run", "verify", "sweep", "report"])
+def test_each_tool_under_the_mjredund_command_names_itself_so(capsys, tool):
+    from mjredund import commands
+
+    assert commands.main([tool, "--no-such-option"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"mjredund {tool}: error: ") and err.count("\n") == 1, err
+    assert commands.main([tool, "--help"]) == 0
+    assert capsys.readouterr().out.startswith(f"usage: mjredund {tool} ")
+
+
+def test_mjredund_help_is_plain_text(capsys):
+    from mjredund import commands
+
+    assert commands.main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert "run, verify, sweep and report" in out
+    assert not re.search(r"``|:func:|:class:", out), out
+

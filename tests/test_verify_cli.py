@@ -285,4 +285,4 @@ def test_mjredund_verify_is_verify_py(capsys, graded):
     _, _, folder = graded
     assert commands.main(["verify", str(folder / "path.csv"), "--quiet"]) == graded[0]
     assert commands.main(["verify", "missing.csv"]) == 2
-    assert capsys.readouterr().err.endswith("verify.py: error: trajectory file not found: missing.csv\n")
+    assert capsys.readouterr().err.endswith("mjredund verify: error: trajectory file not found: missing.csv\n")

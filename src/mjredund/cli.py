@@ -24,6 +24,7 @@ from mjredund.cli_support import (
     check_output_file,
     heartbeat,
     progress,
+    report_failures,
     run_main,
 )
 from mjredund.errors import MjRedundError, ParameterError
@@ -36,10 +37,10 @@ DEFAULT_OUT = Path("videos")
 MAX_SEED = 2**63 - 1  # a seed fits a signed 64-bit integer (the results database stores it)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(prog: str = "run.py") -> argparse.ArgumentParser:
     from mjredund.simulate import DEFAULT_STEP_TIME
 
-    p = OneLineParser(prog="run.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--method", required=True, metavar="M",
                    help=f"one of {', '.join(METHODS)}, or all")
     p.add_argument("--model", default=str(DEFAULT_MODEL), help="MJCF model (default: %(default)s)")
@@ -62,8 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    return run_main("run.py", lambda: _run(build_parser().parse_args(argv)))
+def main(argv: list[str] | None = None, prog: str = "run.py") -> int:
+    return run_main(prog, lambda: _run(build_parser(prog).parse_args(argv)))
 
 
 def _progress(args: argparse.Namespace, text: str) -> None:
@@ -122,9 +123,7 @@ def _run(args: argparse.Namespace) -> int:
             _render(args, arm, problem, records, rollouts)
         except BlankVideoError as exc:  # the motion is sound, its video would show nothing: not written
             blank = str(exc)
-    failed = [r for r in records if not r["success"]]
-    for r in failed:
-        print(f"{r['method']}: FAILED: {r['message']}", file=sys.stderr)
+    failed = report_failures(records)
     if blank is not None:
         print(f"render: FAILED: {blank}; no video written (add a camera named 'top' that frames the arm "
               "and the obstacle)", file=sys.stderr)

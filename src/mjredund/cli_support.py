@@ -27,6 +27,8 @@ The API, for a tool's ``main(argv=None) -> int``:
 - :func:`heartbeat` ``(label, quiet=False)``: context manager printing ``label… N s`` every 10 s,
   for work that may take longer than that; :func:`progress` ``(quiet, text)``: one progress line.
 - :class:`OneLineParser`: an ``argparse.ArgumentParser`` whose errors are one line and exit 2.
+- :func:`report_failures` ``(records)``: each failed result record's ``METHOD: FAILED: step k: …`` line
+  on stderr; returns the failed records (exit 1 when there are any).
 """
 
 from __future__ import annotations
@@ -64,6 +66,15 @@ def progress(quiet: bool, text: str) -> None:
     """One progress line on stderr, unless ``quiet``."""
     if not quiet:
         print(text, file=sys.stderr, flush=True)
+
+
+def report_failures(records: Iterable[dict]) -> list[dict]:
+    """Print ``METHOD: FAILED: message`` on stderr for every record that failed (its message names the
+    step and the requirement); returns those records."""
+    failed = [r for r in records if not r["success"]]
+    for r in failed:
+        print(f"{r['method']}: FAILED: {r['message']}", file=sys.stderr)
+    return failed
 
 
 def one_line(text: object) -> str:
@@ -309,4 +320,5 @@ def heartbeat(label: str, quiet: bool = False, every: float = _HEARTBEAT) -> Ite
 
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_OK", "check_distinct", "check_output_dir",
-           "check_output_file", "heartbeat", "interrupted_by", "mujoco_warnings", "one_line", "run_main"]
+           "check_output_file", "heartbeat", "interrupted_by", "mujoco_warnings", "one_line", "report_failures",
+           "run_main"]

@@ -1,6 +1,6 @@
-"""The ``mjredund`` command: ``run``, ``verify``, and the other tools, each also a script in scripts/.
+"""The mjredund command: run, verify, sweep and report, each also a script in scripts/.
 
-``mjredund run …`` is ``python scripts/run.py …``; ``mjredund TOOL --help`` describes each tool.
+mjredund run ... is python scripts/run.py ...; mjredund TOOL --help describes each tool.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import importlib
 import os
 import sys
 
-# Tool name -> module with ``main(argv=None) -> int``.
+# Tool name -> module with main(argv=None, prog=...) -> int.
 TOOLS = {
     "run": "mjredund.cli",
     "verify": "mjredund.verify_cli",
@@ -28,7 +28,8 @@ def _mujoco_unusable(prog: str, exc: BaseException) -> int:
 
 
 def run_tool(name: str, argv: list[str] | None = None, prog: str | None = None) -> int:
-    """Import tool ``name`` and run its ``main``; a MuJoCo that cannot start is one line and exit 2."""
+    """Import tool ``name`` and run its ``main`` under ``prog``; a MuJoCo that cannot start is one line
+    and exit 2."""
     prog = prog or f"{name}.py"
     try:
         module = importlib.import_module(TOOLS[name])
@@ -40,7 +41,7 @@ def run_tool(name: str, argv: list[str] | None = None, prog: str | None = None) 
         if os.environ.get("MUJOCO_GL") is None:
             raise
         return _mujoco_unusable(prog, exc)
-    return module.main(argv)
+    return module.main(argv, prog=prog)
 
 
 def main(argv: list[str] | None = None) -> int:

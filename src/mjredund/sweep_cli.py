@@ -25,8 +25,8 @@ from mjredund.task import CLEARANCE_MODES
 PROG = "sweep.py"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
+    p = OneLineParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--tasks", required=True, metavar="T",
                    help="a suite file (.toml), a folder of MJCF models, or one MJCF model")
     p.add_argument("--methods", default="all", metavar="LIST",
@@ -54,17 +54,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     from mjredund.cli_support import run_main
 
-    return run_main(PROG, lambda: _interruptible(build_parser().parse_args(argv)))
+    return run_main(prog, lambda: _interruptible(build_parser(prog).parse_args(argv), prog))
 
 
-def _interruptible(args: argparse.Namespace) -> int:
+def _interruptible(args: argparse.Namespace, prog: str = PROG) -> int:
     try:
         return _run(args)
     except KeyboardInterrupt:
-        print(f"{PROG}: the rows written so far are kept; the same command resumes", file=sys.stderr)
+        print(f"{prog}: the rows written so far are kept; the same command resumes", file=sys.stderr)
         raise
 
 

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from mjredund.cli import check_outputs
-from mjredund.cli_support import OneLineParser, progress, run_main
+from mjredund.cli_support import OneLineParser, progress, report_failures, run_main
 from mjredund.errors import ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.table import summary_table
@@ -28,10 +28,10 @@ from mjredund.task import CLEARANCE_MODES, Problem
 PROG = "verify.py"
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     from mjredund.simulate import DEFAULT_STEP_TIME
 
-    p = OneLineParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("path", nargs="?", metavar="TRAJ", help="the joint path: .csv, .npy, .npz or .json")
     p.add_argument("--executed", metavar="PATH.npz", help="re-verify this recorded executed motion instead")
     p.add_argument("--model", default=str(DEFAULT_MODEL), help="MJCF model (default: %(default)s)")
@@ -46,8 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    return run_main(PROG, lambda: _run(build_parser().parse_args(argv)))
+def main(argv: list[str] | None = None, prog: str = PROG) -> int:
+    return run_main(prog, lambda: _run(build_parser(prog).parse_args(argv)))
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -86,10 +86,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"wrote {write_json(args.json, record)}")
     if args.trajectory:
         print(f"wrote {trajectory.write_executed(args.trajectory, arm, rollout, problem.clearance)}")
-    if not record["success"]:
-        print(f"{record['method']}: FAILED: {record['message']}", file=sys.stderr)
-        return 1
-    return 0
+    return 1 if report_failures([record]) else 0
 
 
 if __name__ == "__main__":
