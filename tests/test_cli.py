@@ -240,3 +240,21 @@ def test_mjredund_help_is_plain_text(capsys):
     assert "run, verify, sweep and report" in out
     assert not re.search(r"``|:func:|:class:", out), out
 
+
+def test_video_caption_holds_a_part_way_method_to_the_optimum_over_the_same_steps():
+    from mjredund.cli import video_caption
+
+    # The optimum moves 0.1 rad per step over the first 5 steps and 1 rad per step over the last 5.
+    q_opt = np.cumsum(np.r_[[[0.0, 0.0]], np.full((5, 2), 0.05), np.full((5, 2), 0.5)], axis=0)
+    optimal = {"method": "optimal", "joint_references": q_opt.tolist(), "total_joint_displacement": 5.5,
+               "success": True, "sim": {"min_link_clearance": 0.004}}
+    # Stopped after 4 steps, moving 0.15 rad per step: ×1.5 the optimum's 0.4 rad over the same steps,
+    # though its 0.6 rad is a ninth of the optimum's whole circle.
+    q = np.cumsum(np.r_[[[0.0, 0.0]], np.full((4, 2), 0.075)], axis=0)
+    part_way = {"method": "mink", "joint_references": q.tolist(), "total_joint_displacement": 0.6,
+                "success": False, "sim": {"min_link_clearance": 0.0059}}
+    assert video_caption(part_way, optimal) == "mink: Σ|Δθ| 0.60 rad (×1.50 in 4 steps), min link 5.9 mm, FAILED"
+    whole = {**part_way, "method": "ga", "joint_references": (2 * q_opt).tolist(), "total_joint_displacement": 11.0,
+             "success": True}
+    assert video_caption(whole, optimal) == "ga: Σ|Δθ| 11.00 rad (×2.00), min link 5.9 mm, ok"
+    assert video_caption(part_way, None) == "mink: Σ|Δθ| 0.60 rad, min link 5.9 mm, FAILED"

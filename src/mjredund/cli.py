@@ -30,8 +30,8 @@ from mjredund.cli_support import (
 from mjredund.errors import MjRedundError, ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.solvers import METHODS, get_method
-from mjredund.table import optimum_total, summary_table
-from mjredund.task import CLEARANCE_MODES, Problem
+from mjredund.table import summary_table
+from mjredund.task import CLEARANCE_MODES, Problem, total_joint_displacement
 
 DEFAULT_OUT = Path("videos")
 MAX_SEED = 2**63 - 1  # a seed fits a signed 64-bit integer (the results database stores it)
@@ -194,21 +194,36 @@ def _solve_one(args: argparse.Namespace, problem: Problem, method: str, params=N
     return record, rollout
 
 
+def video_caption(record: dict[str, Any], optimal: dict[str, Any] | None = None) -> str:
+    """One method's line in the comparison video: Σ|Δθ|, its ratio to the optimum (``optimal``, a
+    successful record of the optimal method, or None), the least link clearance simulated, the verdict."""
+    q = np.asarray(record["joint_references"])
+    total = record["total_joint_displacement"]
+    gap = ""
+    if optimal is not None:
+        q_opt = np.asarray(optimal["joint_references"])
+        # A method that stopped part-way made fewer steps: its ratio is to the optimum's total over the
+        # same steps; set against the whole circle's it would seem to beat the optimum.
+        best = total_joint_displacement(q_opt[:len(q)])
+        if best > 0:
+            steps = "" if len(q) == len(q_opt) else f" in {len(q) - 1} steps"
+            gap = f" (×{total / best:.2f}{steps})"
+    return (f"{record['method']}: Σ|Δθ| {total:.2f} rad{gap}, "
+            f"min link {record['sim']['min_link_clearance'] * 1e3:.1f} mm, {'ok' if record['success'] else 'FAILED'}")
+
+
 def _render(args, arm, problem: Problem, records, rollouts) -> None:
     from mjredund import figures, render
 
     out = Path(args.out)  # made when the first file is written
-    optimum = optimum_total(records)
+    optimal = next((r for r in records if r["method"] == "optimal" and r["success"]), None)
     captions = {}
     for r in records:
         m = r["method"]
         if m not in rollouts:
             continue
         label = f"{m} ({problem.clearance})"
-        gap = f" (×{r['total_joint_displacement'] / optimum:.2f})" if optimum else ""
-        captions[m] = (f"{m}: Σ|Δθ| {r['total_joint_displacement']:.2f} rad{gap}, "
-                       f"min link {r['sim']['min_link_clearance'] * 1e3:.1f} mm, "
-                       f"{'ok' if r['success'] else 'FAILED'}")
+        captions[m] = video_caption(r, optimal)
         _progress(args, f"{m}: rendering video…")
         with heartbeat(f"{m}: still rendering", quiet=args.quiet):
             video = render.render_rollout(arm, rollouts[m], out / f"{m}.mp4", label=label)
