@@ -369,3 +369,111 @@ def test_a_database_of_one_errored_run_still_reports(tmp_path):
     headers, rows = shown["summary"]
     assert len(rows) == 1 and rows[0][headers.index("succeeded")] == "0" and rows[0][headers.index("error")] == "1"
     assert "No stochastic method" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_the_failure_classification_names_each_cause_once(built):
+    _, out = built
+    headers, rows = markdown_tables((out / "report.md").read_text())["causes"]
+    causes = [r[0] for r in rows]
+    assert sorted(causes) == sorted(report.CAUSES)  # each once, tracking in simulation too
+    rule = rows[causes.index(report.SIMULATION)][1]
+    assert "simulation:" in rule and "sim_ok = 0" in rule  # both ways a run gets that cause
+
+
+def _collected(tmp_path):
+    make_db(tmp_path / "runs.db")
+    con = resultsdb.open_existing(tmp_path / "runs.db")
+    try:
+        return report.collect(con, "runs.db")
+    finally:
+        con.close()
+
+
+def _with_tasks(data, failed: int, mixed: int):
+    """``data`` with its tasks on which every run failed and those with a success each repeated to
+    ``failed`` and ``mixed`` tasks, names numbered, hardest first as collect orders them."""
+    import dataclasses
+
+    none = next(t for t in data.tasks if t["ok"] == 0)
+    some = next(t for t in data.tasks if 0 < t["ok"])
+    tasks = ([{**none, "name": f"all-failed-{i:03d}"} for i in range(failed)]
+             + [{**some, "name": f"mixed-{i:03d}"} for i in range(mixed)])
+    return dataclasses.replace(data, tasks=tasks)
+
+
+@pytest.mark.parametrize(("failed", "mixed"), [(3, 4), (55, 45)])
+def test_the_success_map_folds_the_tasks_on_which_every_run_failed_into_one_row(tmp_path, failed, mixed):
+    from mjredund import report_figures
+
+    data = _with_tasks(_collected(tmp_path), failed, mixed)
+    fig = report_figures.success_map(data, report_figures.method_colours(data.methods))
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.get_yticklabels()]
+    assert labels == [f"{failed} tasks: every run failed (listed above)"] + [f"mixed-{i:03d}" for i in range(mixed)]
+    grid = ax.images[0].get_array()
+    assert grid.shape == (1 + mixed, len(data.groups))
+    assert np.all(grid[0] == 0) and np.any(grid[1:] > 0)
+
+
+def test_a_single_task_on_which_every_run_failed_keeps_its_name_in_the_map(tmp_path):
+    from mjredund import report_figures
+
+    data = _with_tasks(_collected(tmp_path), 1, 2)
+    ax = report_figures.success_map(data, report_figures.method_colours(data.methods)).axes[0]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["all-failed-000", "mixed-000", "mixed-001"]
+
+
+def test_success_map_labels_are_at_least_8_px_at_the_page_width(tmp_path):
+    from matplotlib.text import Text
+    from PIL import Image
+
+    from mjredund import report_figures
+
+    # The page's content column: its CSS max-width less the padding on either side.
+    css = re.search(r"font: (\d+)px.*?max-width: (\d+)px; padding: ([\d.]+)em", report._CSS, re.S)
+    font_px, max_px, pad_em = int(css[1]), int(css[2]), float(css[3])
+    assert report_figures.PAGE_PX <= max_px - 2 * pad_em * font_px
+    collected = _collected(tmp_path)
+    for failed, mixed in [(1, 3), (55, 45), (5, 300)]:  # cell labels, none, and more rows than fit labels
+        data = _with_tasks(collected, failed, mixed)
+        fig = report_figures.success_map(data, report_figures.method_colours(data.methods))
+        png = tmp_path / f"map-{mixed}.png"
+        fig.savefig(png, dpi=report_figures.DPI)
+        width_px = Image.open(png).size[0]
+        assert width_px == round(fig.get_figwidth() * report_figures.DPI)
+        shown = min(1.0, report_figures.PAGE_PX / width_px)  # the page scales a wider figure down
+        texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
+        assert fig.axes[0].get_yticklabels()[0] in texts
+        for t in texts:
+            px = t.get_fontsize() / 72 * report_figures.DPI * shown
+            assert px >= 8, (t.get_text(), px)
+        # Row labels do not overprint one another.
+        boxes = [t.get_window_extent() for t in fig.axes[0].get_yticklabels() if t.get_visible()]
+        assert all(a.y0 >= b.y1 or b.y0 >= a.y1 for a, b in zip(boxes, boxes[1:], strict=False))
+
+
+def test_a_low_success_rate_label_keeps_clear_of_its_interval(tmp_path):
+    import dataclasses
+
+    from mjredund import report_figures
+
+    data = _collected(tmp_path)
+    lo, hi = report.wilson_interval(1, 50)  # 2 %: a bar too short to hold its label
+    summary = [{**data.summary[0], "rate": 0.02, "lo": float(lo), "hi": float(hi)}, *data.summary[1:]]
+    data = dataclasses.replace(data, summary=summary)
+    fig = report_figures.outcome_figure(data, report_figures.method_colours(data.methods))
+    fig.draw_without_rendering()
+    checked = 0
+    for ax in fig.axes:
+        labels = [t for t in ax.texts if t.get_text().endswith(" %")]
+        for bar in ax.containers:
+            if not hasattr(bar, "has_xerr"):
+                continue
+            (seg,) = bar.lines[2][0].get_segments()
+            (x0, y), (x1, _) = ax.transData.transform(seg)
+            for t in labels:
+                box = t.get_window_extent()
+                if box.y0 <= y <= box.y1:  # the label on the same bar
+                    assert box.x1 < x0 or box.x0 > x1, (t.get_text(), box, x0, x1)
+                    checked += 1
+    assert checked == len(data.summary)

@@ -401,9 +401,10 @@ def _slug(text: str) -> str:
 
 
 def causes_table() -> Table:
-    rows = [[c, ", ".join(f"“{w}”" for w in words)] for c, words in CAUSE_KEYWORDS]
-    rows += [[SIMULATION, "a failed run matching none of the above whose simulation failed (sim_ok = 0)"],
-             [ERROR, "status error (an exception)"], [TIMEOUT, "status timeout"],
+    """One row per cause: tracking in simulation, decided by its keyword or by the fallback on sim_ok, says both."""
+    fallback = {SIMULATION: "; or no other keyword matches and the simulation failed (sim_ok = 0)"}
+    rows = [[c, ", ".join(f"“{w}”" for w in words) + fallback.get(c, "")] for c, words in CAUSE_KEYWORDS]
+    rows += [[ERROR, "status error (an exception)"], [TIMEOUT, "status timeout"],
              [OTHER, "a failed run matching none of the above"]]
     return Table("causes", ["cause", "message contains (first rule that matches wins)"], rows)
 

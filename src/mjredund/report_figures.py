@@ -6,6 +6,8 @@ Drawn with matplotlib's object API on the Agg canvas (no pyplot, no display), fr
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -47,7 +49,12 @@ _CAUSE_COLOURS = {ENTERED: "#fbb4ae", NO_STEP: "#decbe4", EPS_D: "#fed9a6", JUMP
 _CAUSE_HATCH = "///"
 _MODE_TITLES = {"ccp": "ccp mode (control points, the paper's)", "links": "links mode (whole link geometry)"}
 DPI = 100
-_MAP_ANNOTATE = 40  # the success map prints k/n in its cells up to this many tasks
+_MAP_ANNOTATE = 40  # the success map prints k/n in its cells up to this many rows
+_MAP_MAX_HEIGHT = 30  # [in]
+_MAP_LABEL_IN = 0.14  # [in] the height a row needs for its 8 pt label
+# The report page's content width [px] (report's CSS: max-width 1150px less 1.5em of padding each side);
+# a figure wider than this is shown scaled down, and so are its labels.
+PAGE_PX = 1100
 
 
 def write_figures(data: ReportData, out: Path, progress: Callable[[str], None] = lambda _: None) -> list[Path]:
@@ -96,12 +103,17 @@ def _panels(fig, modes: Sequence[str], **kw):
 
 
 def _outcome_figure(data: ReportData, colours, path: Path) -> None:
+    _save(outcome_figure(data, colours), path)
+
+
+def outcome_figure(data: ReportData, colours) -> Figure:
     """Stacked bars per method and mode: the successful share and each failure cause, with the Wilson CI."""
     fig = _figure(11, 1.2 + 0.45 * len(data.methods))
     axes = _panels(fig, data.modes, sharey=True)
     by = {(r["method"], r["mode"]): r for r in data.summary}
     used = [c for c in CAUSES if any(r["causes"][c] for r in data.summary)]
     y = np.arange(len(data.methods))
+    bars = []
     for ax, mode in zip(axes, data.modes, strict=True):
         for i, m in enumerate(data.methods):
             r = by.get((m, mode))
@@ -117,8 +129,7 @@ def _outcome_figure(data: ReportData, colours, path: Path) -> None:
                 left += share
             ax.errorbar(r["rate"], i, xerr=[[r["rate"] - r["lo"]], [r["hi"] - r["rate"]]], fmt="none",
                         ecolor="black", capsize=3, lw=1)
-            ax.text(0.01, i, f"{100 * r['rate']:.0f} %", va="center", ha="left", fontsize=9, color="white",
-                    fontweight="bold")
+            bars.append((ax, i, r))
         ax.set_xlim(0, 1)
         ax.xaxis.set_major_formatter(_percent_formatter())
         ax.set_xlabel("share of runs")
@@ -129,7 +140,27 @@ def _outcome_figure(data: ReportData, colours, path: Path) -> None:
         Patch(facecolor=_CAUSE_COLOURS[c], edgecolor="0.55", hatch=_CAUSE_HATCH, lw=0, label=c) for c in used]
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 4), fontsize=9, frameon=False)
     fig.suptitle("Outcome of every run: success rate and why the others failed", fontsize=13)
-    _save(fig, path)
+    _rate_labels(fig, bars)
+    return fig
+
+
+def _rate_labels(fig, bars: list[tuple[Any, int, dict[str, Any]]]) -> None:
+    """Each success rate as text on its bar ``(axes, row, summary)``: white inside the bar where it ends
+    before the interval starts, else in black just past the interval's upper end (a short bar has no
+    room for it)."""
+    fig.draw_without_rendering()  # the panels' widths are known once the layout is
+    pad = 0.01
+    for ax, i, r in bars:
+        label = ax.text(0, i, f"{100 * r['rate']:.0f} %", va="center", ha="left", fontsize=9, fontweight="bold")
+        width = label.get_window_extent().width / ax.get_window_extent().width  # in axes units: x from 0 to 1
+        if pad + width + pad <= r["lo"]:
+            label.set_position((pad, i))
+            label.set_color("white")
+        elif r["hi"] + pad + width <= 1:
+            label.set_position((r["hi"] + pad, i))
+        else:  # a wide interval from near 0 to near 1: the only room left is inside the bar
+            label.set_position((pad, i))
+            label.set_color("white")
 
 
 def _percent_formatter() -> PercentFormatter:
@@ -248,36 +279,72 @@ def _step_figure(data: ReportData, colours, path: Path) -> None:
 
 
 def _map_figure(data: ReportData, colours, path: Path) -> None:
+    _save(success_map(data, colours), path)
+
+
+def success_map(data: ReportData, colours) -> Figure:
+    """The task × group heat map of success rates, the tasks on which every run failed folded into one row
+    (the page names them), at most the page's width so that no label is shown scaled down."""
     cols = data.groups
-    n_tasks = len(data.tasks)
-    per_task = 0.28 if n_tasks <= _MAP_ANNOTATE else 0.16  # [in] a row; many tasks: no labels in the cells
-    fig = _figure(min(3 + 1.0 * len(cols), 16), min(1.8 + per_task * n_tasks, 30))
+    failed = [t for t in data.tasks if t["ok"] == 0]
+    fold = len(failed) >= 2
+    rows = [(t["name"], t["cells"]) for t in data.tasks if not (fold and t["ok"] == 0)]
+    if fold:
+        runs: dict[tuple[str, str], int] = {}
+        for t in failed:
+            for g, (_, n) in t["cells"].items():
+                runs[g] = runs.get(g, 0) + n
+        rows.insert(0, (f"{len(failed)} tasks: every run failed (listed above)", {g: (0, n) for g, n in runs.items()}))
+    n_rows = len(rows)
+    annotate = n_rows <= _MAP_ANNOTATE
+    per_row = 0.28 if annotate else 0.18  # [in]; an 8 pt label is 0.11 in tall
+    fig = _figure(min(3 + 1.0 * len(cols), PAGE_PX / DPI), min(1.8 + per_row * n_rows, _MAP_MAX_HEIGHT))
     ax = fig.subplots()
-    grid = np.full((n_tasks, len(cols)), np.nan)
-    for i, t in enumerate(data.tasks):
+    grid = np.full((n_rows, len(cols)), np.nan)
+    for i, (_, cells) in enumerate(rows):
         for j, g in enumerate(cols):
-            if g in t["cells"]:
-                ok, n = t["cells"][g]
+            if g in cells:
+                ok, n = cells[g]
                 grid[i, j] = ok / n
     cmap = colormaps["RdYlGn"].with_extremes(bad="0.85")
     im = ax.imshow(np.ma.masked_invalid(grid), cmap=cmap, vmin=0, vmax=1, aspect="auto", interpolation="nearest")
-    if n_tasks <= _MAP_ANNOTATE:
-        for i, t in enumerate(data.tasks):
+    if annotate:
+        for i, (_, cells) in enumerate(rows):
             for j, g in enumerate(cols):
-                if g in t["cells"]:
-                    ok, n = t["cells"][g]
-                    ax.text(j, i, f"{ok}/{n}", ha="center", va="center", fontsize=10 if n_tasks <= 12 else 8,
+                if g in cells:
+                    ok, n = cells[g]
+                    ax.text(j, i, f"{ok}/{n}", ha="center", va="center", fontsize=10 if n_rows <= 12 else 8,
                             color="white" if grid[i, j] < 0.2 or grid[i, j] > 0.85 else "black")
-    ax.set_xticks(range(len(cols)), [f"{m}\n{d}" for m, d in cols], fontsize=9)
+    if fold:
+        ax.axhline(0.5, color="white", lw=3)
+    ax.xaxis.tick_top()  # before styling: the labels on top are other Text objects than those below
+    ax.set_xticks(range(len(cols)), [d for _, d in cols], fontsize=9)
     for lab, (m, _) in zip(ax.get_xticklabels(), cols, strict=True):
         lab.set_color(colours[m])
-        lab.set_fontweight("bold")
-    ax.xaxis.tick_top()
-    ax.set_yticks(range(n_tasks), [t["name"] for t in data.tasks], fontsize=8 if n_tasks <= _MAP_ANNOTATE else 6)
+    # Each method's name once, over its adjacent columns (one per mode): twice as wide as one column.
+    names = []
+    for m, run in itertools.groupby(enumerate(cols), key=lambda jc: jc[1][0]):
+        js = [j for j, _ in run]
+        names.append((ax.annotate(m, xy=((js[0] + js[-1]) / 2, 1), xycoords=("data", "axes fraction"),
+                                  xytext=(0, 19), textcoords="offset points", ha="center", va="bottom", fontsize=9,
+                                  fontweight="bold", color=colours[m]), len(js)))
+    # Past the height cap rows get thinner than a label: label every few rows rather than overprint.
+    every = max(1, math.ceil(n_rows * _MAP_LABEL_IN / max(fig.get_figheight() - 1.8, 0.1)))
+    ax.set_yticks(range(0, n_rows, every), [rows[i][0] for i in range(0, n_rows, every)], fontsize=8)
     ax.set_ylabel("task (hardest first)")
-    fig.colorbar(im, ax=ax, label="success rate", format=_percent_formatter(), shrink=0.8)
-    ax.set_title("Success per task and method (grey: not run)", fontsize=13)
-    _save(fig, path)
+    # Below the map, not beside it: the columns keep the width for their labels.
+    fig.colorbar(im, ax=ax, label="success rate", format=_percent_formatter(), location="bottom", shrink=0.5,
+                 aspect=30, pad=0.01)
+    fig.suptitle("Success per task and method (grey: not run)", fontsize=13)
+    fig.draw_without_rendering()
+    column = ax.get_window_extent().width / len(cols)
+    if any(name.get_window_extent().width > 0.95 * span * column for name, span in names):
+        # Too many columns for the names side by side: upright, on a figure taller by their length.
+        longest = max(name.get_window_extent().width for name, _ in names) / DPI
+        for name, _ in names:
+            name.set_rotation(90)
+        fig.set_figheight(fig.get_figheight() + longest)
+    return fig
 
 
 def _h2h_figure(data: ReportData, path: Path) -> None:
