@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import re
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +26,13 @@ MAX_JOINTS = 32  # hinge joints of the chain
 MAX_COORDINATE = 1e3  # [m] |position| and size of every element; beyond it the 1 mm tolerance drowns in rounding
 # Bytes of every MjData (<size memory=...>, the default is ~13 MB here); a run makes about ten of them.
 MAX_DATA_MEMORY = 64 * 2**20
+# What a model file may ask MuJoCo to allocate while it is parsed and compiled, refused before that:
+MAX_MODEL_FILE = 64 * 2**20  # [bytes] of the model file and of each file it includes
+MAX_COPIES = 10_000  # elements made by <replicate>, <composite> and <flexcomp> counts (parsing is quadratic in them)
+MAX_KEYFRAMES = 1000  # <size nkey>
+MAX_NJMAX = 1000  # <size njmax>: the arena grows with its square (51 MiB at 1000)
+MAX_NCONMAX = 100_000  # <size nconmax>: ~0.5 kB of arena each
+MAX_MODEL_ARRAYS = 256 * 2**20  # [bytes] builtin textures, height fields and per-element <size nuser_*> numbers
 _PLANAR_TOL = 1e-9
 
 
@@ -85,23 +94,147 @@ def load_arm(path: str | Path = DEFAULT_MODEL) -> Arm:
     path = Path(path)
     if not path.is_file():
         raise ModelError(f"model file not found: {path}")
-    return _read_arm(_compile(mujoco.MjModel.from_xml_path, str(path), str(path)), str(path))
+    arrays = _scan(_read_text(path, str(path)), path.parent, str(path))
+    return _read_arm(_compile(mujoco.MjSpec.from_file, str(path), str(path), arrays), str(path))
 
 
 def load_arm_from_string(xml: str, name: str = "<string>") -> Arm:
     """Like load_arm, for MJCF text (tests and generated models)."""
-    return _read_arm(_compile(mujoco.MjModel.from_xml_string, xml, name), name)
+    arrays = _scan(xml, Path.cwd(), name)
+    return _read_arm(_compile(mujoco.MjSpec.from_string, xml, name, arrays), name)
 
 
-def _compile(load, source: str, name: str) -> mujoco.MjModel:
-    """MuJoCo's compile of ``source``; its errors as one-line ModelErrors, its warnings kept off MUJOCO_LOG.TXT."""
+def _compile(parse, source: str, name: str, arrays: dict[str, int]) -> mujoco.MjModel:
+    """MuJoCo's parse and compile of ``source``, with every size the model asks for checked in between;
+    its errors as one-line ModelErrors, its warnings kept off MUJOCO_LOG.TXT."""
     from mjredund.cli_support import mujoco_warnings, one_line
 
     with mujoco_warnings():
         try:
-            return load(source)
+            spec = parse(source)
+            _check_spec(spec, name, arrays)
+            return spec.compile()
+        except ModelError:
+            raise
         except ValueError as exc:
             raise ModelError(f"cannot load model {name}: {one_line(exc) or 'unknown error'}") from None
+
+
+def _read_text(path: Path, name: str) -> str:
+    """The text of a model file or an included one, refused above MAX_MODEL_FILE before it is read;
+    "" for a file that cannot be opened (MuJoCo names it)."""
+    try:
+        info = path.stat()
+    except OSError:
+        return ""
+    if not stat.S_ISREG(info.st_mode):  # a device such as /dev/zero would be read for ever
+        raise ModelError(f"model {name}: '{path}' is not a regular file")
+    size = info.st_size
+    if size > MAX_MODEL_FILE:
+        raise ModelError(f"model {name}: '{path}' is {size / 2**20:.0f} MiB; a model file may have at most "
+                         f"{MAX_MODEL_FILE // 2**20} MiB")
+    try:
+        return path.read_text(errors="replace")
+    except OSError as exc:
+        raise ModelError(f"model {name}: cannot read '{path}': {exc.strerror or exc}") from None
+
+
+_COMMENT = re.compile(r"<!--.*?-->", re.S)
+_TAG = re.compile(r"<(/?)(replicate|composite|flexcomp|include|hfield)\b([^>]*?)(/?)>", re.S)
+_MAX_INCLUDES = 100
+
+
+def _attr(text: str, name: str) -> str | None:
+    match = re.search(rf"\b{name}\s*=\s*([\"'])(.*?)\1", text, re.S)
+    return match.group(2) if match else None
+
+
+def _count(text: str | None) -> int:
+    """The product of a count attribute's numbers; what MuJoCo would refuse as malformed counts as 1."""
+    total = 1
+    for token in (text or "").split():
+        try:
+            value = float(token)
+        except ValueError:
+            return 1
+        total *= max(1, int(value)) if math.isfinite(value) else 1
+    return total
+
+
+def _scan(text: str, base: Path, name: str) -> dict[str, int]:
+    """What MuJoCo allocates while it parses, read from the text of the model and every file it includes
+    (relative to ``base``, as MuJoCo resolves them) before MuJoCo reads any: refuses more than MAX_COPIES
+    elements made by <replicate> (nested: the product of the counts), <composite> and <flexcomp>; returns
+    the bytes of each <hfield nrow ncol> for :func:`_check_spec`."""
+    pending, seen, copies, arrays = [(text, 1)], set(), 0, {}
+    while pending:
+        text, outer = pending.pop()
+        stack = [outer]
+        for match in _TAG.finditer(_COMMENT.sub("", text)):
+            closing, tag, attrs, empty = match.groups()
+            if closing:
+                if tag == "replicate" and len(stack) > 1:
+                    stack.pop()
+                continue
+            if tag == "include":
+                file = _attr(attrs, "file")
+                if file is None or file in seen:
+                    continue  # MuJoCo names the problem
+                seen.add(file)
+                if len(seen) > _MAX_INCLUDES:
+                    raise ModelError(f"model {name} includes more than {_MAX_INCLUDES} files")
+                pending.append((_read_text(base / file, name), stack[-1]))
+                continue
+            if tag == "hfield":
+                cells = _count(_attr(attrs, "nrow")) * _count(_attr(attrs, "ncol"))
+                arrays[f"hfield '{_attr(attrs, 'name') or len(arrays) + 1}'"] = 4 * cells
+                continue
+            made = stack[-1] * _count(_attr(attrs, "count"))
+            copies += made
+            if copies > MAX_COPIES:
+                raise ModelError(f"model {name}: <{tag} count=\"{_attr(attrs, 'count')}\"> makes more than "
+                                 f"{MAX_COPIES} elements (with the counts around it); at most {MAX_COPIES}")
+            if tag == "replicate" and not empty:
+                stack.append(made)
+    _check_arrays(arrays, name)  # MuJoCo's parser allocates height fields already
+    return arrays
+
+
+def _check_data_memory(data_bytes: int) -> None:
+    """The memory that each MjData would take, within MAX_DATA_MEMORY."""
+    if data_bytes > MAX_DATA_MEMORY:
+        raise ModelError(f"the model asks for {data_bytes / 2**20:.0f} MiB per simulation state (<size "
+                         f"memory=... nuserdata=...>); at most {MAX_DATA_MEMORY // 2**20} MiB")
+
+
+def _check_spec(spec: mujoco.MjSpec, name: str, arrays: dict[str, int]) -> None:
+    """Every size the parsed model declares, before MuJoCo compiles it: the <size> attributes, and the
+    ``arrays`` of the text (:func:`_scan`) with builtin textures and per-element user numbers
+    (a negative size is MuJoCo's "unset")."""
+    for attr, bound in (("nkey", MAX_KEYFRAMES), ("njmax", MAX_NJMAX), ("nconmax", MAX_NCONMAX)):
+        if getattr(spec, attr) > bound:
+            raise ModelError(f"model {name}: <size {attr}=\"{getattr(spec, attr)}\"> is above {bound}")
+    arena = spec.memory if spec.memory >= 0 else 8 * max(spec.nstack, 0)
+    _check_data_memory(arena + 8 * max(spec.nuserdata, 0))
+    elements = {"body": len(spec.bodies) + 1, "jnt": len(spec.joints), "geom": len(spec.geoms),
+                "site": len(spec.sites), "cam": len(spec.cameras), "tendon": len(spec.tendons),
+                "actuator": len(spec.actuators), "sensor": len(spec.sensors)}
+    arrays = {**arrays, **{f"<size nuser_{kind}>": 8 * count * max(getattr(spec, f"nuser_{kind}"), 0)
+                           for kind, count in elements.items()}}
+    for tex in spec.textures:
+        # 4 bytes a texel; a cube or skybox has six faces of width × width
+        side = tex.height if tex.type == mujoco.mjtTexture.mjTEXTURE_2D else 6 * max(tex.width, tex.height)
+        arrays[f"texture '{tex.name or len(arrays) + 1}'"] = 4 * max(tex.width, 0) * max(side, 0)
+    _check_arrays(arrays, name)
+
+
+def _check_arrays(arrays: dict[str, int], name: str) -> None:
+    """The model's declared arrays (what: bytes), together within MAX_MODEL_ARRAYS."""
+    total = sum(arrays.values())
+    if total > MAX_MODEL_ARRAYS:
+        largest = max(arrays, key=arrays.get)
+        raise ModelError(f"model {name} declares {total / 2**20:.0f} MiB of arrays ({largest}: "
+                         f"{arrays[largest] / 2**20:.0f} MiB); at most {MAX_MODEL_ARRAYS // 2**20} MiB")
 
 
 def _id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str) -> int:
@@ -159,14 +292,6 @@ def _name(model: mujoco.MjModel, obj: mujoco.mjtObj, idx: int) -> str:
     return mujoco.mj_id2name(model, obj, idx) or f"#{idx}"
 
 
-def _check_sizes(model: mujoco.MjModel) -> None:
-    """Memory that each MjData would take, within MAX_DATA_MEMORY."""
-    data_bytes = int(model.narena) + 8 * int(model.nuserdata)
-    if data_bytes > MAX_DATA_MEMORY:
-        raise ModelError(f"the model asks for {data_bytes / 2**20:.0f} MiB per simulation state (<size memory=... "
-                         f"nuserdata=...>); at most {MAX_DATA_MEMORY // 2**20} MiB")
-
-
 def _check_numbers(model: mujoco.MjModel) -> None:
     """Every number that the arm, the simulation and the renderer read must be finite, and every
     position and size at most MAX_COORDINATE: a NaN would otherwise surface far away, as a NaN pose error."""
@@ -198,7 +323,7 @@ def _check_numbers(model: mujoco.MjModel) -> None:
 
 
 def _read_arm(model: mujoco.MjModel, path: str) -> Arm:
-    _check_sizes(model)
+    _check_data_memory(int(model.narena) + 8 * int(model.nuserdata))  # MuJoCo's own arena size too
     _check_numbers(model)
     n = _read_chain(model)
     obj = mujoco.mjtObj

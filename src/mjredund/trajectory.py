@@ -21,10 +21,12 @@ motion is refused, so the verdict on it is MuJoCo's, not the file's.
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 import time
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +36,7 @@ import numpy as np
 from mjredund import simulate
 from mjredund.clearance import MujocoProbe
 from mjredund.errors import MjRedundError
-from mjredund.files import write_atomically
+from mjredund.files import read_text, write_atomically
 from mjredund.model import Arm
 from mjredund.results import model_sha256
 from mjredund.task import CLEARANCE_MODES
@@ -43,6 +45,8 @@ HOME_TOL = 1e-6  # [rad] row 0 against the model's home pose (a path printed wit
 FIGURE_TOL = 1e-9  # [m, rad] recorded figures against MuJoCo's recomputation
 FORMAT = "mjredund-executed-1"
 SUFFIXES = (".csv", ".npy", ".npz", ".json")
+MAX_CSV_LINE = 4096  # characters of one CSV line: n ≤ 32 angles to the last bit take ~800
+MAX_TEXT_ITEM = 256  # characters of a text array in an .npz (format, interpolation, clearance mode, sha256)
 
 
 def joint_names(arm: Arm) -> list[str]:
@@ -66,22 +70,28 @@ def read_path(path: str | Path, arm: Arm) -> np.ndarray:
     return check_path(q, arm, str(path), whole=True)
 
 
+def check_shape(shape: tuple[int, ...], arm: Arm, source: str, whole: bool) -> None:
+    """A path's shape for ``arm``: (K + 1, n) if ``whole``, else 2 … K + 1 rows of n. Checked on an array
+    file's header too, before its data is read."""
+    if len(shape) != 2 or shape[1] != arm.n:
+        raise MjRedundError(f"{source}: a path must have shape (K + 1, {arm.n}) for this model, it has {shape}")
+    rows, big_k = shape[0], arm.contour_steps
+    if whole and rows != big_k + 1:
+        more = "missing" if rows < big_k + 1 else "extra"
+        raise MjRedundError(f"{source}: {rows} rows, the model's contour needs {big_k + 1} (k = 0 … {big_k}): "
+                            f"{abs(rows - big_k - 1)} {more}")
+    if not whole and not 2 <= rows <= big_k + 1:
+        raise MjRedundError(f"{source}: {rows} references; the model's contour has 2 … {big_k + 1}")
+
+
 def check_path(q: np.ndarray, arm: Arm, source: str, whole: bool) -> np.ndarray:
     """``q`` as a float array for ``arm``: shape, finite cells, row 0 at home and (``whole``) K + 1 rows."""
     names = joint_names(arm)
-    if q.ndim != 2 or q.shape[1] != arm.n:
-        raise MjRedundError(f"{source}: a path must have shape (K + 1, {arm.n}) for this model, it has {q.shape}")
+    check_shape(q.shape, arm, source, whole)
     bad = ~np.isfinite(q)
     if bad.any():
         k, j = (int(v) for v in np.argwhere(bad)[0])
         raise MjRedundError(f"{source}: row {k}, column {names[j]}: {q[k, j]} is not a finite angle")
-    big_k = arm.contour_steps
-    if whole and len(q) != big_k + 1:
-        more = "missing" if len(q) < big_k + 1 else "extra"
-        raise MjRedundError(f"{source}: {len(q)} rows, the model's contour needs {big_k + 1} (k = 0 … {big_k}): "
-                            f"{abs(len(q) - big_k - 1)} {more}")
-    if not whole and not 2 <= len(q) <= big_k + 1:
-        raise MjRedundError(f"{source}: {len(q)} references; the model's contour has 2 … {big_k + 1}")
     off = np.abs(q[0] - arm.home)
     if off.max() > HOME_TOL:
         j = int(np.argmax(off))
@@ -95,16 +105,16 @@ def _read_csv(path: Path, arm: Arm) -> np.ndarray:
     rows: list[list[float]] = []
     try:
         with path.open(newline="", encoding="utf-8-sig") as f:  # a spreadsheet may write a BOM
-            reader = csv.reader(f)
-            header = next(reader, None)
+            lines = _csv_lines(f, path)
+            header = next(lines, None)
             if header is None:
                 raise MjRedundError(f"{path}: empty file; line 1 must be the header {','.join(names)}")
             header = [h.strip() for h in header]
             if header != names:
                 raise MjRedundError(f"{path}: line 1 must be the header {','.join(names)}, it is {','.join(header)}")
-            for line in reader:
+            for number, line in enumerate(lines, start=2):
                 k = len(rows)
-                where = f"{path}: line {reader.line_num} (row {k})"
+                where = f"{path}: line {number} (row {k})"
                 if not line or all(not c.strip() for c in line):
                     raise MjRedundError(f"{where}: empty row")
                 if len(line) != arm.n:
@@ -118,6 +128,18 @@ def _read_csv(path: Path, arm: Arm) -> np.ndarray:
     except csv.Error as exc:
         raise MjRedundError(f"{path}: not a CSV file ({exc})") from None
     return np.array(rows, dtype=float).reshape(len(rows), arm.n)
+
+
+def _csv_lines(f, path: Path):
+    """The cells of each line of ``f``; a line longer than MAX_CSV_LINE is refused before it is read
+    whole, let alone split."""
+    for number in itertools.count(1):
+        line = f.readline(MAX_CSV_LINE + 1)
+        if not line:
+            return
+        if len(line.rstrip("\r\n")) > MAX_CSV_LINE:
+            raise MjRedundError(f"{path}: line {number} is longer than {MAX_CSV_LINE} characters")
+        yield next(csv.reader([line]), [])
 
 
 def _cell(text: str, where: str) -> float:
@@ -138,19 +160,61 @@ def _numeric(value: Any, source: str) -> np.ndarray:
 
 
 def _read_numpy(path: Path, arm: Arm) -> np.ndarray:
+    """The path in an .npy or in an .npz's ``joint_references``, its header's shape and type checked
+    before its data is read (a small compressed file may hold a huge array)."""
     try:
-        loaded = np.load(path, allow_pickle=False)
-        if isinstance(loaded, np.ndarray):
-            return _numeric(loaded, str(path))
-        with loaded:  # an .npz is read lazily: its arrays load (and may fail) in here
+        if path.suffix.lower() == ".npy":
+            with path.open("rb") as f:
+                _check_path_header(*_npy_header(f, str(path)), arm, str(path))
+                f.seek(0)
+                return _numeric(np.load(f, allow_pickle=False), str(path))
+        with np.load(path, allow_pickle=False) as loaded:  # an .npz is read lazily
             if "joint_references" not in loaded.files:
                 raise MjRedundError(f"{path}: no array 'joint_references' (it holds "
                                     f"{', '.join(loaded.files) or 'none'})")
-            return _numeric(loaded["joint_references"], f"{path}: joint_references")
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            source = f"{path}: joint_references"
+            _check_path_header(*_npz_header(loaded, "joint_references", source), arm, source)
+            return _numeric(loaded["joint_references"], source)
+    except _NUMPY_ERRORS as exc:
         if isinstance(exc, MjRedundError):
             raise
         raise MjRedundError(f"{path}: not a numpy file ({_first_line(exc)})") from None
+
+
+_NUMPY_ERRORS = (OSError, ValueError, EOFError, AttributeError, zipfile.BadZipFile, zlib.error)
+
+
+def _npy_header(f, source: str) -> tuple[tuple[int, ...], np.dtype]:
+    """The shape and dtype of the .npy array at ``f``'s position, from its header alone."""
+    readers = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+    try:
+        version = np.lib.format.read_magic(f)
+        if version not in readers:
+            raise ValueError(f"unsupported .npy format version {version[0]}.{version[1]}")
+        shape, _, dtype = readers[version](f)
+    except (ValueError, EOFError) as exc:
+        raise MjRedundError(f"{source}: not a numpy array ({_first_line(exc)})") from None
+    return shape, dtype
+
+
+def _npz_header(npz, key: str, source: str) -> tuple[tuple[int, ...], np.dtype]:
+    with npz.zip.open(f"{key}.npy") as member:
+        return _npy_header(member, source)
+
+
+def _check_path_header(shape: tuple[int, ...], dtype: np.dtype, arm: Arm, source: str) -> None:
+    if dtype.hasobject:  # as np.load would refuse it (unpickling could run any code)
+        raise MjRedundError(f"{source}: not a numpy file (it holds Python objects, which are never unpickled)")
+    if dtype.kind not in "iuf":
+        raise MjRedundError(f"{source}: the path must be an array of numbers, it holds {dtype}")
+    check_shape(shape, arm, source, whole=True)
+
+
+def _check_text_item(shape: tuple[int, ...], dtype: np.dtype, source: str) -> None:
+    """A text entry of an .npz (one string) within MAX_TEXT_ITEM characters, before it is read."""
+    chars = dtype.itemsize // 4 if dtype.kind == "U" else dtype.itemsize
+    if shape == () and dtype.kind in "US" and chars > MAX_TEXT_ITEM:
+        raise MjRedundError(f"{source} has {chars} characters; at most {MAX_TEXT_ITEM}")
 
 
 def _first_line(exc: BaseException) -> str:
@@ -158,10 +222,7 @@ def _first_line(exc: BaseException) -> str:
 
 
 def _read_record(path: Path, arm: Arm) -> np.ndarray:
-    try:
-        record = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise MjRedundError(f"{path}: not a JSON file ({exc})") from None
+    record = read_json(path)
     if isinstance(record, list):
         raise MjRedundError(f"{path}: holds {len(record)} records; verify one record at a time")
     if not isinstance(record, dict) or "joint_references" not in record:
@@ -183,22 +244,42 @@ def _read_record(path: Path, arm: Arm) -> np.ndarray:
     return np.array(rows, dtype=float).reshape(len(rows), arm.n)
 
 
-def recorded_clearance(path: str | Path) -> str | None:
-    """The clearance mode a JSON record or an executed-motion ``.npz`` was made in; None for other files
-    or when it cannot be read (reading the file proper reports why)."""
-    path = Path(path)
+def read_json(path: Path) -> Any:
+    """A JSON file's value, its size, nesting and numbers bounded (:func:`mjredund.files.read_text`)."""
     try:
-        if path.suffix.lower() == ".json":
-            record = json.loads(path.read_text())
-            mode = record.get("clearance_mode") if isinstance(record, dict) else None
-        elif path.suffix.lower() == ".npz":
+        return json.loads(read_text(path, "JSON file"))
+    except ValueError as exc:
+        raise MjRedundError(f"{path}: not a JSON file ({_first_line(exc)})") from None
+
+
+def recorded_clearance(path: str | Path) -> str | None:
+    """The clearance mode a JSON record or an executed-motion ``.npz`` was made in; None for other files,
+    for files without one and for files that cannot be read (reading the file proper reports why).
+    A recorded mode that is none of CLEARANCE_MODES is refused: the file was not made by this project."""
+    path = Path(path)
+    if path.suffix.lower() == ".json" and path.is_file():
+        record = read_json(path)
+        mode = record.get("clearance_mode") if isinstance(record, dict) else None
+    elif path.suffix.lower() == ".npz" and path.is_file():
+        try:
             with np.load(path, allow_pickle=False) as f:
-                mode = str(f["clearance_mode"]) if "clearance_mode" in f.files else None
-        else:
+                if "clearance_mode" not in f.files:
+                    return None
+                source = f"{path}: clearance_mode"
+                shape, dtype = _npz_header(f, "clearance_mode", source)
+                if shape != ():
+                    raise MjRedundError(f"{source} must be one string, it has shape {shape}")
+                _check_text_item(shape, dtype, source)
+                mode = f["clearance_mode"].tolist()
+        except _NUMPY_ERRORS as exc:
+            if isinstance(exc, MjRedundError):
+                raise
             return None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+    else:
         return None
-    return mode if mode in CLEARANCE_MODES else None
+    if mode is not None and mode not in CLEARANCE_MODES:
+        raise MjRedundError(f"{path}: clearance_mode {mode!r} is not one of {', '.join(CLEARANCE_MODES)}")
+    return mode
 
 
 def write_path_csv(path: str | Path, arm: Arm, q: np.ndarray) -> Path:
@@ -234,6 +315,22 @@ _KEYS = {"time": 1, "qpos": 2, "qvel": 2, "ctrl": 2, "tool_pose": 2, "link_dista
          "interpolation": 0, "model_sha256": 0, "format": 0}
 
 
+def _check_executed_header(shape: tuple[int, ...], dtype: np.dtype, key: str, arm: Arm, path: Path) -> None:
+    """One array of an executed motion, from its header: its dimensions, and its size within a rollout's
+    bounds (MAX_PHYSICS_STEPS + 1 samples of at most n columns; q_refs a path's), before it is read."""
+    ndim = _KEYS[key]
+    if len(shape) != ndim:
+        raise MjRedundError(f"{path}: '{key}' must have {ndim} dimension(s), it has {len(shape)}")
+    source = f"{path}: '{key}'"
+    if key == "q_refs":
+        check_shape(shape, arm, f"{path}: q_refs", whole=False)
+    elif ndim == 0:
+        _check_text_item(shape, dtype, source)
+    elif shape[0] > simulate.MAX_PHYSICS_STEPS + 1 or (ndim == 2 and shape[1] > max(arm.n, 3)):
+        raise MjRedundError(f"{source} has shape {shape}; an executed motion has at most "
+                            f"{simulate.MAX_PHYSICS_STEPS + 1} samples of at most {max(arm.n, 3)} columns")
+
+
 def read_executed(path: str | Path, arm: Arm) -> simulate.Rollout:
     """The executed motion in ``path`` as a Rollout for ``arm``, its figures recomputed by MuJoCo.
 
@@ -248,14 +345,13 @@ def read_executed(path: str | Path, arm: Arm) -> simulate.Rollout:
             missing = [k for k in _KEYS if k not in f.files]
             if missing:
                 raise MjRedundError(f"{path}: not an executed motion of this project (no {', '.join(missing)})")
+            for key in _KEYS:
+                _check_executed_header(*_npz_header(f, key, f"{path}: '{key}'"), key, arm, path)
             data = {k: f[k] for k in _KEYS}
-    except (OSError, ValueError, EOFError, AttributeError, zipfile.BadZipFile) as exc:
+    except _NUMPY_ERRORS as exc:
         if isinstance(exc, MjRedundError):
             raise
         raise MjRedundError(f"{path}: not an executed-motion .npz ({_first_line(exc)})") from None
-    for key, ndim in _KEYS.items():
-        if data[key].ndim != ndim:
-            raise MjRedundError(f"{path}: '{key}' must have {ndim} dimension(s), it has {data[key].ndim}")
     if str(data["format"]) != FORMAT:
         raise MjRedundError(f"{path}: format '{data['format']}', this verifier reads '{FORMAT}'")
     sha = model_sha256(arm)
