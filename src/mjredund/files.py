@@ -25,17 +25,19 @@ def write_atomically(path: str | Path, write: Callable[[Path], None]) -> Path:
 
     A failure or an interruption leaves nothing behind, not even the folders it made. The temporary
     name keeps the suffix, which ffmpeg and matplotlib read as the format, and is no longer than the
-    final name allows. The file gets the usual permissions (0644 under umask 022).
+    final name allows. The file gets the usual permissions (0644 under umask 022). A symbolic link is
+    followed: its target is written (the temporary file beside it), the link stays a link.
     """
     path = Path(path)
+    target = Path(os.path.realpath(path)) if path.is_symlink() else path
     # The stem is cut so that the temporary name fits wherever the final name (≤ 255 bytes) fits.
-    stem = os.fsencode(path.stem)[:_TMP_STEM].decode(errors="ignore")
-    tmp = path.with_name(f".{stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{path.suffix}")
-    made = [p for p in path.parents if not p.exists()]
+    stem = os.fsencode(target.stem)[:_TMP_STEM].decode(errors="ignore")
+    tmp = target.with_name(f".{stem}.{os.getpid()}-{secrets.token_hex(4)}.tmp{target.suffix}")
+    made = [p for p in target.parents if not p.exists()]
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        target.parent.mkdir(parents=True, exist_ok=True)
         write(tmp)
-        os.replace(tmp, path)
+        os.replace(tmp, target)
     except OSError as exc:
         _discard(tmp, made)
         raise MjRedundError(f"cannot write {path}: {exc.strerror or exc}") from None

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from mjredund.errors import MjRedundError
-from mjredund.table import markdown_table
+from mjredund.table import markdown_table, markdown_text
 
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile: two-sided 95 %
 
@@ -540,14 +540,15 @@ def _meta(data: ReportData) -> str:
 
 
 def render_markdown(data: ReportData, secs: list[Section]) -> str:
-    parts = ["# Benchmark report", "", _meta(data), ""]
+    # Names of tasks, suites, methods and swept values reach the prose, captions and alt texts too.
+    parts = ["# Benchmark report", "", markdown_text(_meta(data)), ""]
     for s in secs:
-        parts += [f"## {s.title}", "", s.text, ""]
+        parts += [f"## {s.title}", "", markdown_text(s.text), ""]
         for name, alt in s.figures:
-            parts += [f"![{alt}]({name})", ""]
+            parts += [f"![{markdown_text(alt).replace(']', '')}]({name})", ""]
         for caption, table in s.tables:
             if caption:
-                parts += [f"**{caption}**", ""]
+                parts += [f"**{markdown_text(caption)}**", ""]
             parts += [f"<!-- table {table.id} -->", markdown_table(table.headers, table.rows), ""]
     return "\n".join(parts)
 

@@ -8,13 +8,11 @@ another schema version, no runs, an output folder that cannot be written), with 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 
-from mjredund.cli_support import OneLineParser, progress, run_main
-from mjredund.errors import ParameterError
+from mjredund.cli_support import OneLineParser, check_output_dir, progress, run_main
 
 
 def build_parser(prog: str = "report.py") -> argparse.ArgumentParser:
@@ -35,8 +33,7 @@ def _run(args: argparse.Namespace) -> int:
     def say(text: str) -> None:
         progress(args.quiet, f"report: {text}")
 
-    out = Path(args.out)
-    _check_out(out)
+    out = check_output_dir(args.out, "--out")  # before reading anything; creates nothing
     t0 = time.perf_counter()
     con = resultsdb.open_existing(args.db)
     try:
@@ -48,15 +45,6 @@ def _run(args: argparse.Namespace) -> int:
     say(f"done in {time.perf_counter() - t0:.1f} s")
     print(f"wrote {page} and {out / 'report.md'}")
     return 0
-
-
-def _check_out(out: Path) -> None:
-    """Refuse, before reading anything, an output place that cannot become a writable folder."""
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"--out must name a folder, '{out}' is a file")
-    parent = next((p for p in [out, *out.parents] if p.exists()), Path("."))
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise ParameterError(f"--out: folder '{parent}' is not writable")
 
 
 if __name__ == "__main__":

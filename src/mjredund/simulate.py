@@ -178,13 +178,22 @@ def actuator_targets(arm: Arm, q_d: np.ndarray) -> np.ndarray:
     return (tau / gear - b1 * gear * q_d - b2 * gear * w) / gain
 
 
+class Diverged(MjRedundError):
+    """A rollout whose state blew up; ``warnings`` names MuJoCo's. Bad input for a method's run, whose
+    references passed their checks; a grader of a given path counts it against the path."""
+
+    def __init__(self, warnings: list[str]):
+        super().__init__(f"the simulation diverged (MuJoCo warning {', '.join(warnings)}); lower the model "
+                         "timestep or the servo gains")
+        self.warnings = warnings
+
+
 def _check_stable(data: mujoco.MjData) -> None:
     """MuJoCo silently resets a diverged state to qpos0 and counts a warning: refuse such a record."""
     bad = [w for w in ("BADQPOS", "BADQVEL", "BADQACC")
            if data.warning[getattr(mujoco.mjtWarning, f"mjWARN_{w}")].number]
     if bad:
-        raise MjRedundError(f"the simulation diverged (MuJoCo warning {', '.join(bad)}); lower the model "
-                            "timestep or the servo gains")
+        raise Diverged(bad)
 
 
 def rollout(arm: Arm, q_refs: np.ndarray, step_time: float = DEFAULT_STEP_TIME) -> Rollout:

@@ -21,8 +21,10 @@ from typing import Any
 import numpy as np
 
 from mjredund import clearance, kinematics, selfmotion
+from mjredund.cli_support import one_line
 from mjredund.errors import MjRedundError, ModelError
-from mjredund.model import Arm, load_arm, load_arm_from_string
+from mjredund.files import read_text
+from mjredund.model import MAX_CONTOUR_STEPS, Arm, load_arm, load_arm_from_string
 from mjredund.task import DEFAULT_D0, pose_error, references, wrap_angle
 
 LINK_RADIUS = 0.005  # [m] capsule radius of every link (models/README.md)
@@ -51,6 +53,9 @@ HOME_RULES = ("random", "widest")
 SUITE_KEYS = {"name", "seed", "count", "feasible_only", "models", "contour_steps", "contour_step_deg",
               "family"}
 MIN_JOINTS = 4
+MAX_NAME = 64  # characters of a suite's or a family's name
+_NOT_IN_NAMES = "/\\\"<>&|`"  # path separators, markup and table cells: a name is also a file and a label
+MAX_SEED = 2**63 - 1  # fits the results database
 MAX_TASKS = 10_000  # generated tasks of one suite: ~10 kB of MJCF each, kept in memory and in the database
 
 
@@ -106,21 +111,18 @@ class Generation:
 def read_suite(path: str | Path) -> Suite:
     """Parse and validate a suite file; MjRedundError naming the file and the key otherwise."""
     path = Path(path)
+    text = read_text(path, "suite file")
     try:
-        doc = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise MjRedundError(f"cannot read suite file {path}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise MjRedundError(f"{path}: not valid TOML: {exc}") from None
+        doc = tomllib.loads(text)
+    except ValueError as exc:  # TOMLDecodeError, or an integer tomllib cannot convert
+        raise MjRedundError(f"{path}: not valid TOML: {one_line(exc)}") from None
     where = str(path)
     unknown = set(doc) - SUITE_KEYS - set(FAMILY_KEYS)
     if unknown:
         raise MjRedundError(f"{where}: unknown key '{sorted(unknown)[0]}'; valid: "
                             f"{', '.join(sorted(SUITE_KEYS | set(FAMILY_KEYS)))}")
-    name = doc.get("name", path.stem)
-    if not isinstance(name, str) or not name or any(c in name for c in "/\\\"<>&"):
-        raise MjRedundError(f"{where}: 'name' must be a plain non-empty string, it is {name!r}")
-    seed = _integer(doc.get("seed", 0), "seed", where, low=0)
+    name = _name(doc.get("name", path.stem), "'name'", where)
+    seed = _integer(doc.get("seed", 0), "seed", where, low=0, high=MAX_SEED)
     models = doc.get("models", [])
     if not isinstance(models, list) or not all(isinstance(m, str) for m in models):
         raise MjRedundError(f"{where}: 'models' must be a list of MJCF file paths (relative to the suite file)")
@@ -133,7 +135,7 @@ def read_suite(path: str | Path) -> Suite:
     feasible_only = doc.get("feasible_only", False)
     if not isinstance(feasible_only, bool):
         raise MjRedundError(f"{where}: 'feasible_only' must be true or false, it is {feasible_only!r}")
-    steps = _integer(doc.get("contour_steps", 120), "contour_steps", where, low=1)
+    steps = _integer(doc.get("contour_steps", 120), "contour_steps", where, low=1, high=MAX_CONTOUR_STEPS)
     step_deg = _number(doc.get("contour_step_deg", 3.0), "contour_step_deg", where)
     if step_deg == 0 or abs(step_deg) > 10:
         raise MjRedundError(f"{where}: 'contour_step_deg' must be a non-zero angle of at most 10°, "
@@ -152,9 +154,19 @@ def read_suite(path: str | Path) -> Suite:
     return Suite(name, seed, count, feasible_only, paths, steps, math.radians(step_deg), families)
 
 
-def _integer(value, key, where, low) -> int:
-    if not isinstance(value, int) or isinstance(value, bool) or value < low:
-        raise MjRedundError(f"{where}: '{key}' must be a whole number ≥ {low}, it is {value!r}")
+def _integer(value, key, where, low, high=None) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < low or (high is not None and value > high):
+        bound = f"≥ {low}" if high is None else f"in [{low}, {high}]"
+        raise MjRedundError(f"{where}: '{key}' must be a whole number {bound}, it is {value!r}")
+    return value
+
+
+def _name(value, key: str, where: str) -> str:
+    """A suite's or a family's name, which goes into every task's name, its model file and the report."""
+    if (not isinstance(value, str) or not 1 <= len(value) <= MAX_NAME
+            or any(c in _NOT_IN_NAMES or not c.isprintable() for c in value)):
+        raise MjRedundError(f"{where}: {key} must be a plain name of 1 to {MAX_NAME} printable characters "
+                            f"without any of {' '.join(_NOT_IN_NAMES)}, it is {str(value)[:80]!r}")
     return value
 
 
@@ -180,10 +192,9 @@ _RANGES = {
 
 
 def _family(index: int, table: dict[str, Any], where: str) -> dict[str, Any]:
-    fam = {"name": table.pop("name", f"family{index + 1}"), "weight": table.pop("weight", 1.0)}
+    fam = {"name": _name(table.pop("name", f"family{index + 1}"), f"family {index + 1}'s 'name'", where),
+           "weight": table.pop("weight", 1.0)}
     here = f"{where}: family '{fam['name']}'"
-    if not isinstance(fam["name"], str) or not fam["name"] or any(c in fam["name"] for c in "/\\\"<>&"):
-        raise MjRedundError(f"{where}: family {index + 1}: 'name' must be a plain non-empty string")
     unknown = set(table) - set(FAMILY_KEYS)
     if unknown:
         raise MjRedundError(f"{here}: unknown key '{sorted(unknown)[0]}'; valid: name, weight, "

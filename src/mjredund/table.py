@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 import re
 from collections.abc import Sequence
 from pathlib import Path
@@ -59,9 +60,15 @@ def summary_table(records: Sequence[dict[str, Any]]) -> str:
     return text_table(headers, rows)
 
 
+def markdown_text(text: object) -> str:
+    """``text`` as one line of markdown: line breaks as spaces and HTML markup as entities, so that a name
+    can neither split the line (or a table row) nor run as HTML in a viewer."""
+    return html.escape(" ".join(str(text).splitlines()), quote=False)
+
+
 def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
     def esc(text: str) -> str:  # a bare | would end the cell
-        return text.replace("|", "\\|")
+        return markdown_text(text).replace("|", "\\|")
 
     head = "| " + " | ".join(esc(h) for h in headers) + " |"
     rule = "|" + "|".join("---:" if all(_is_number(r[i]) for r in rows) else "---"

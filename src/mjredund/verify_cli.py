@@ -8,7 +8,8 @@ grades a method. --executed re-verifies a motion that run.py --trajectory (or th
 simulating it again; its tool pose, distances and contacts are recomputed by MuJoCo from its qpos.
 
 Exit status: 0 when the path met every requirement, 1 when it broke one (the message names the step and
-the requirement), 2 for bad input (a malformed file, a path or recording for another model).
+the requirement; a simulation that diverges along the path is the path's failure too), 2 for bad input (a
+malformed file, a path or recording for another model).
 """
 
 from __future__ import annotations
@@ -60,7 +61,8 @@ def _run(args: argparse.Namespace) -> int:
     check_outputs(argparse.Namespace(json=args.json, trajectory=args.trajectory, render=False))
     arm = load_arm(args.model)
     source = args.executed or args.path
-    mode = args.clearance or trajectory.recorded_clearance(source) or "ccp"
+    recorded = trajectory.recorded_clearance(source)  # also with --clearance: a bogus mode is a bad file
+    mode = args.clearance or recorded or "ccp"
     problem = Problem(arm, mode)
     t0 = time.perf_counter()
     if args.executed:
@@ -75,8 +77,15 @@ def _run(args: argparse.Namespace) -> int:
             simulate.DEFAULT_STEP_TIME if args.step_time is None else args.step_time, arm.model.opt.timestep)
         progress(args.quiet, f"{Path(source).name}: verifying {problem.steps} steps and simulating them "
                         f"({problem.clearance} mode)…")
-        record = results.record_path(problem, q, Path(source).name)
-        rollout = results.simulate_record(problem, record, step_time)
+        record = results.record_path(problem, q, Path(source).name)  # the references' verdict comes first
+        try:
+            rollout = results.simulate_record(problem, record, step_time)
+        except simulate.Diverged as exc:  # the motion this path asks for blew MuJoCo up: the path's failure
+            rollout = None
+            if record["success"]:
+                record.update(success=False, failed_step=None,
+                              message=f"simulation: MuJoCo's state diverged along this path (warning "
+                                      f"{', '.join(exc.warnings)}); the servos cannot follow it")
     record["source"] = str(source)
     progress(args.quiet, f"{record['method']}: done in {time.perf_counter() - t0:.2f} s: {record['message']}")
     print(summary_table([record]))
@@ -84,7 +93,9 @@ def _run(args: argparse.Namespace) -> int:
         from mjredund.files import write_json
 
         print(f"wrote {write_json(args.json, record)}")
-    if args.trajectory:
+    if args.trajectory and rollout is None:
+        print(f"no executed motion to write to {args.trajectory}: the simulation diverged")
+    elif args.trajectory:
         print(f"wrote {trajectory.write_executed(args.trajectory, arm, rollout, problem.clearance)}")
     return 1 if report_failures([record]) else 0
 
