@@ -5,7 +5,11 @@
 
 import sys
 
-from mjredund.report_cli import main
+from _signals import interrupt_at_once
+
+interrupt_at_once("report.py", __name__)  # a Ctrl-C while mjredund loads: one line too
+
+from mjredund.report_cli import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -3,7 +3,11 @@
 
 import sys
 
-from mjredund.commands import run_tool
+from _signals import interrupt_at_once
+
+interrupt_at_once("run.py", __name__)  # a Ctrl-C while mjredund loads: one line too
+
+from mjredund.commands import run_tool  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(run_tool("run"))

@@ -9,11 +9,14 @@ The contract (docs/limits.md lists the size bounds that go with it):
 
 The API, for a tool's ``main(argv=None) -> int``:
 
-- :func:`run_main` ``(prog, body)``: runs ``body() -> int`` under the contract: MjRedundError (and
-  MemoryError) become ``prog: error: …`` and exit 2, Ctrl-C (also when a library turned it into another
-  exception, as mediapy does) ``prog: interrupted`` and 130, argparse's SystemExit its code, and any
-  other exception, a bug, ``prog: internal error: …`` and exit 2 (``MJREDUND_TRACEBACK=1`` re-raises it).
-  MuJoCo's warnings are routed (:func:`mujoco_warnings`) while ``body`` runs.
+- :func:`run_main` ``(prog, body, interrupted_note="")``: runs ``body() -> int`` under the contract:
+  MjRedundError (and MemoryError) become ``prog: error: …`` and exit 2, Ctrl-C or SIGTERM (also when a
+  library turned it into another exception, as mediapy does) ``prog: interrupted[; note]`` and 130,
+  argparse's SystemExit its code, and any other exception, a bug, ``prog: internal error: …`` and exit 2
+  (``MJREDUND_TRACEBACK=1`` re-raises it). Only the first signal interrupts; later ones are counted, so
+  that the clean-up runs to its end; the line is said once. MuJoCo's warnings are routed
+  (:func:`mujoco_warnings`) while ``body`` runs. Run from a tool script (scripts/_signals.py), it ends
+  the process itself, so that any signal up to the end is the one line and 130.
 - :func:`check_output_file` / :func:`check_output_dir` ``(path, option)``: refuse, without creating
   anything, a path that cannot be written: empty, a trailing slash on a file, a folder where a file
   goes (or a file where a folder goes), a name longer than the file system allows, a parent that is a
@@ -34,7 +37,9 @@ The API, for a tool's ``main(argv=None) -> int``:
 from __future__ import annotations
 
 import argparse
+import atexit
 import contextlib
+import itertools
 import os
 import signal
 import stat
@@ -43,7 +48,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from mjredund.errors import MjRedundError, ParameterError
 
@@ -53,6 +58,8 @@ _KERNEL_FS = frozenset({"proc", "sysfs", "devtmpfs", "devpts", "cgroup", "cgroup
                         "securityfs", "configfs", "bpf", "pstore", "efivarfs", "fusectl", "mqueue"})
 _HEARTBEAT = 10.0  # [s] between progress lines of long work
 _MAX_WARNINGS = 100  # MuJoCo warnings kept per run (a diverging simulation repeats one)
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)  # a cluster's scheduler stops a job with SIGTERM: a Ctrl-C
+_GRACE = 1.5  # [s] from the first signal to the exit, whatever the clean-up is still doing
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -94,46 +101,153 @@ def interrupted_by(exc: BaseException | None) -> bool:
     return False
 
 
-def run_main(prog: str, body: Callable[[], int]) -> int:
-    """``body()``'s exit code under the contract (module docstring); every failure is one stderr line."""
-    interrupted = threading.Event()
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        def on_sigint(signum, frame):
-            interrupted.set()
-            raise KeyboardInterrupt
+class _Run:
+    """One run of a tool's ``body``: its program name and the one line it may say on stderr."""
 
-        previous = signal.signal(signal.SIGINT, on_sigint)
-    try:
-        with mujoco_warnings():
-            return body()
-    except SystemExit as exc:  # argparse: --help (0) or its own one-line error (2); a message: as Python does
-        if exc.code is None or isinstance(exc.code, int):
-            return exc.code or EXIT_OK
-        print(one_line(exc.code), file=sys.stderr)
-        return EXIT_FAILED
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
+    def __init__(self, prog: str, note: str):
+        self.prog = prog
+        self.interrupted_line = f"{prog}: interrupted" + (f"; {note}" if note else "")
+        self.said = False
+
+    def say(self, line: str, raw: bool = False) -> None:
+        """Print ``line`` unless a line was said already: a run ends with one line at most. ``raw``: from a
+        signal handler, where the buffered ``sys.stderr`` may be in the middle of a write."""
+        if self.said:
+            return
+        self.said = True
+        with contextlib.suppress(OSError, ValueError):
+            if raw:
+                os.write(2, (line + "\n").encode(errors="replace"))
+            else:
+                print(line, file=sys.stderr, flush=True)
+
+    def interrupted(self) -> int:
+        self.say(self.interrupted_line)
         return EXIT_INTERRUPTED
-    except MjRedundError as exc:
-        print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except MemoryError:
-        print(f"{prog}: error: out of memory; docs/limits.md lists the sizes that fit in 2 GiB", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except Exception as exc:
-        # mediapy and ffmpeg turn a Ctrl-C into a RuntimeError or a broken pipe: still an interruption.
-        if interrupted.is_set() or interrupted_by(exc):
-            print(f"{prog}: interrupted", file=sys.stderr)
-            return EXIT_INTERRUPTED
-        if os.environ.get("MJREDUND_TRACEBACK"):
-            raise
-        print(f"{prog}: internal error: {type(exc).__name__}: {one_line(exc)} (a bug in mjredund; "
-              "MJREDUND_TRACEBACK=1 shows where)", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+
+
+_GUARDS: list[_Guard] = []  # the run_main that holds the process's signals (nested ones leave them)
+
+
+class _Guard:
+    """SIGINT and SIGTERM while a tool runs: the handler only counts, and the first signal alone raises
+    KeyboardInterrupt, so a second Ctrl-C can neither interrupt the clean-up the first started nor re-enter
+    anything (a handler that takes a lock, as ``threading.Event.set`` does, deadlocks when a second
+    signal lands inside it).
+
+    The process is the tool's (``owner``) when its script put in place, before its imports, a handler with
+    the mark ``mjredund_tool`` (scripts/_signals.py): then the clean-up after a signal has ``_GRACE``
+    seconds, and the guard ends the process itself, so that a signal in its last moments is the one line
+    too (Python's own exit restores the default action first, and takes a noticeable time to unload MuJoCo
+    and numba: a signal there would kill the process without a word).
+    """
+
+    def __init__(self, run: _Run):
+        self.run = run
+        self.hits = itertools.count()  # next() is one C call: two handlers cannot both see 0
+        self.signalled = False
+        self.late = False  # the body is done: a signal now ends the process at once (owner) or is passed on
+        self.late_signal: int | None = None
+        self.owner = False
+        self.previous: dict[int, Any] = {}
+
+    def arm(self) -> None:
+        self.owner = hasattr(signal.getsignal(signal.SIGINT), "mjredund_tool")
+        _GUARDS.append(self)
+        if self.owner:
+            signal.signal(signal.SIGALRM, self.on_deadline)
+        for s in _SIGNALS:
+            self.previous[s] = signal.signal(s, self.on_signal)
+
+    def on_signal(self, signum: int, frame) -> None:
+        if next(self.hits):
+            return
+        self.signalled = True
+        if self.late:
+            if self.owner:
+                self.on_deadline(signum, frame)
+            self.late_signal = signum
+            return
+        if self.owner:
+            signal.setitimer(signal.ITIMER_REAL, _GRACE)
+        raise KeyboardInterrupt
+
+    def on_deadline(self, signum: int, frame) -> None:
+        with contextlib.suppress(Exception):  # the main thread may be writing to it: then its text is lost
+            sys.stdout.flush()
+        self.run.say(self.run.interrupted_line, raw=True)
+        os._exit(EXIT_INTERRUPTED)
+
+    def release(self, code: int) -> int:
+        """Library use: the previous handlers back, and a signal that came after the body passed on to them.
+        The tool's own process: end it here, with ``code`` or, after a signal, 130 and the line."""
+        if not self.owner:
+            for s, handler in self.previous.items():
+                signal.signal(s, handler)
+            _GUARDS.remove(self)
+            if self.late_signal is not None:
+                signal.raise_signal(self.late_signal)
+            return code
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):
+                stream.flush()
+        atexit._run_exitfuncs()  # what Python's exit would run (multiprocessing's, temporary folders)
+        signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+        if set(_SIGNALS) & signal.sigpending():
+            self.run.say(self.run.interrupted_line, raw=True)
+            code = EXIT_INTERRUPTED
+        os._exit(code)
+
+
+def _contract(run: _Run, body: Callable[[], int], guard: _Guard | None) -> int:
+    try:
+        try:
+            if guard is not None:
+                guard.arm()
+            with mujoco_warnings():
+                code = body()
+        except SystemExit as exc:  # argparse: --help (0) or its own one-line error (2); a message: as Python does
+            if exc.code is None or isinstance(exc.code, int):
+                code = exc.code or EXIT_OK
+            else:
+                run.say(one_line(exc.code))
+                code = EXIT_FAILED
+        except KeyboardInterrupt:
+            code = run.interrupted()
+        except MjRedundError as exc:
+            run.say(f"{run.prog}: error: {one_line(exc)}")
+            code = EXIT_BAD_INPUT
+        except MemoryError:
+            run.say(f"{run.prog}: error: out of memory; docs/limits.md lists the sizes that fit in 2 GiB")
+            code = EXIT_BAD_INPUT
+        except Exception as exc:
+            # mediapy and ffmpeg turn a Ctrl-C into a RuntimeError or a broken pipe: still an interruption.
+            if (guard is not None and guard.signalled) or interrupted_by(exc):
+                code = run.interrupted()
+            elif os.environ.get("MJREDUND_TRACEBACK"):
+                raise
+            else:
+                run.say(f"{run.prog}: internal error: {type(exc).__name__}: {one_line(exc)} (a bug in mjredund; "
+                        "MJREDUND_TRACEBACK=1 shows where)")
+                code = EXIT_BAD_INPUT
+        if guard is not None:
+            guard.late = True
+    except KeyboardInterrupt:  # the one a signal raises, landing in one of the handlers above
+        code = run.interrupted()
+    return code
+
+
+def run_main(prog: str, body: Callable[[], int], interrupted_note: str = "") -> int:
+    """``body()``'s exit code under the contract (module docstring); every failure is one stderr line.
+
+    ``interrupted_note`` completes the interruption's line (``PROG: interrupted; NOTE``). In the tool's own
+    process (its script marked it so, see :class:`_Guard`) this ends the process instead of returning.
+    """
+    run = _Run(prog, interrupted_note)
+    own = threading.current_thread() is threading.main_thread() and not _GUARDS
+    guard = _Guard(run) if own else None
+    code = _contract(run, body, guard)
+    return code if guard is None else guard.release(code)
 
 
 # --- output paths -------------------------------------------------------------------------------
