@@ -41,7 +41,7 @@ def assert_one_line(proc: subprocess.CompletedProcess, prog: str, message: str) 
     assert "out of memory" not in proc.stderr and "internal error" not in proc.stderr
 
 
-# Row 3: a model's sizes are read from its text and its parsed spec, before MuJoCo compiles or allocates.
+# A model's sizes are read from its text and its parsed spec, before MuJoCo compiles or allocates.
 @pytest.mark.parametrize(("fragment", "message"), [
     ('<size nuserdata="2000000000"/>', "the model asks for 15259 MiB per simulation state"),
     ('<size memory="10G"/>', "the model asks for 10240 MiB per simulation state"),
@@ -54,7 +54,7 @@ def assert_one_line(proc: subprocess.CompletedProcess, prog: str, message: str) 
     ('<worldbody><replicate count="10000000" offset="0 0 1"><geom size="0.01" contype="0" conaffinity="0"/>'
      '</replicate></worldbody>', '<replicate count="10000000"> makes more than 10000 elements'),
 ])
-def test_row3_model_sizes_are_refused_before_mujoco_allocates_them(tmp_path, fragment, message):
+def test_model_sizes_are_refused_before_mujoco_allocates_them(tmp_path, fragment, message):
     model = tmp_path / "m.xml"
     model.write_text(SEED_XML.replace("</mujoco>", f"{fragment}\n</mujoco>"))
     work = tmp_path / "work"
@@ -64,22 +64,22 @@ def test_row3_model_sizes_are_refused_before_mujoco_allocates_them(tmp_path, fra
     assert list(work.iterdir()) == []
 
 
-# Rows 5 and 6: an array file's header and a CSV line are bounded before the data is read or split.
-def test_row5_a_compressed_array_bomb_is_refused_from_its_header(tmp_path):
+# An array file's header and a CSV line are bounded before the data is read or split.
+def test_a_compressed_array_bomb_is_refused_from_its_header(tmp_path):
     np.savez_compressed(tmp_path / "bomb.npz", joint_references=np.zeros((50_000_000, 4)))
     assert (tmp_path / "bomb.npz").stat().st_size < 2 * 2**20  # 1.6 GB of zeros in ~1.5 MB
     proc = capped("verify", "--quiet", "bomb.npz", cwd=tmp_path)
     assert_one_line(proc, "verify.py", "bomb.npz: joint_references: 50000000 rows, the model's contour needs 121")
 
 
-def test_row6_a_40_million_column_csv_line_is_refused_before_it_is_split(tmp_path):
+def test_a_40_million_column_csv_line_is_refused_before_it_is_split(tmp_path):
     with (tmp_path / "wide.csv").open("w") as f:
         f.write("joint1,joint2,joint3,joint4\n" + "0.1," * 40_000_000 + "0.1\n")
     proc = capped("verify", "--quiet", "wide.csv", cwd=tmp_path)
     assert_one_line(proc, "verify.py", "wide.csv: line 2 is longer than 4096 characters")
 
 
-# In-process runs of the tools, for the rows whose inputs are small.
+# In-process runs of the tools, where the inputs are small.
 def tool(capsys, name: str, *argv) -> tuple[int, str, str]:
     from mjredund.commands import run_tool
 
@@ -111,12 +111,12 @@ def work(tmp_path, monkeypatch):
     return tmp_path
 
 
-# Row 9: verify grades the path, it does not blame the model for the motion the path asks for.
+# Verify grades the path, it does not blame the model for the motion the path asks for.
 @pytest.mark.parametrize(("value", "message"), [
     (1000.0, "step 5: pose error"), (1e12, "step 5: pose error"), (-1e6, "step 5: pose error"),
     ("+200π", "step 5: a joint jumps 35999"),
 ])
-def test_row9_a_path_far_off_fails_at_its_first_broken_requirement(capsys, work, record, value, message):
+def test_a_path_far_off_fails_at_its_first_broken_requirement(capsys, work, record, value, message):
     from mjredund.model import load_arm
     from mjredund.trajectory import write_path_csv
 
@@ -130,8 +130,8 @@ def test_row9_a_path_far_off_fails_at_its_first_broken_requirement(capsys, work,
     assert graded["success"] is False and graded["failed_step"] == 5
 
 
-# Row 11: an empty --out is no folder.
-def test_row11_report_refuses_an_empty_out(capsys, work):
+# An empty --out is no folder.
+def test_report_refuses_an_empty_out(capsys, work):
     from report_db import make_db
 
     make_db(work / "db.sqlite")
@@ -140,7 +140,7 @@ def test_row11_report_refuses_an_empty_out(capsys, work):
     assert sorted(p.name for p in work.iterdir()) == before
 
 
-# Row 13: what used to be an internal error is a line naming the problem.
+# What used to be an internal error is a line naming the problem.
 def _suite_of_random_bytes(path: Path) -> str:
     path.write_bytes(bytes(np.random.default_rng(13).integers(128, 256, 2000, dtype=np.uint8)))
     return "s.toml: not a text file (byte "
@@ -152,7 +152,7 @@ def _deep_toml(path: Path) -> str:
 
 
 @pytest.mark.parametrize("write", [_suite_of_random_bytes, _deep_toml])
-def test_row13_a_hostile_suite_file_is_one_line(capsys, work, write):
+def test_a_hostile_suite_file_is_one_line(capsys, work, write):
     message = write(work / "s.toml")
     refused(capsys, "sweep", "--tasks", "s.toml", "--methods", "ga", "--seeds", "0", "--db", "x.sqlite",
             "--quiet", message=message)
@@ -163,7 +163,7 @@ def test_row13_a_hostile_suite_file_is_one_line(capsys, work, write):
     ('{"joint_references": ' + "[" * 100_000 + "]" * 100_000 + "}", "line 1: nested more than 64 deep"),
     ('{"joint_references": [], "seed": ' + "7" * 5000 + "}", "line 1: a number of more than 4300 digits"),
 ])
-def test_row13_a_hostile_verify_json_is_one_line(capsys, work, text, message):
+def test_a_hostile_verify_json_is_one_line(capsys, work, text, message):
     (work / "r.json").write_text(text)
     refused(capsys, "verify", "r.json", "--quiet", message=f"r.json: {message}")
 
@@ -172,7 +172,7 @@ def test_row13_a_hostile_verify_json_is_one_line(capsys, work, text, message):
     ("/proc/x", "'/proc' is the kernel's proc, not a place for files"),
     ("r" * 300, "bytes long; the file system allows 255"),
 ])
-def test_row13_report_refuses_an_out_it_cannot_make(capsys, work, out, message):
+def test_report_refuses_an_out_it_cannot_make(capsys, work, out, message):
     from report_db import make_db
 
     make_db(work / "db.sqlite")
@@ -180,27 +180,27 @@ def test_row13_report_refuses_an_out_it_cannot_make(capsys, work, out, message):
     assert sorted(p.name for p in work.iterdir()) == ["db.sqlite"]
 
 
-# Row 14: a suite's fields are checked up front, the message naming the field and its bound.
+# A suite's fields are checked up front, the message naming the field and its bound.
 @pytest.mark.parametrize(("text", "message"), [
     ("count = 2\ncontour_steps = 100000\n", "'contour_steps' must be a whole number in [1, 3600], it is 100000"),
     ('name = "a\\u0000b"\ncount = 1\n', "'name' must be a plain name of 1 to 64 printable characters"),
     ('count = 1\n[[family]]\nname = "x\\ny"\n', "family 1's 'name' must be a plain name"),
     (f"count = 1\nseed = {2**63}\n", "'seed' must be a whole number in [0, 9223372036854775807]"),
 ])
-def test_row14_suite_fields_name_their_bound(capsys, work, text, message):
+def test_suite_fields_name_their_bound(capsys, work, text, message):
     (work / "s.toml").write_text(text)
     refused(capsys, "sweep", "--tasks", "s.toml", "--methods", "ga", "--seeds", "0", "--db", "x.sqlite",
             "--quiet", message=message)
 
 
-# Row 15: a recorded clearance mode is one of the modes, never a silent fallback to ccp.
+# A recorded clearance mode is one of the modes, never a silent fallback to ccp.
 @pytest.mark.parametrize("mode", ["bogus", 5])
-def test_row15_a_bogus_recorded_clearance_mode_is_refused(capsys, work, record, mode):
+def test_a_bogus_recorded_clearance_mode_is_refused(capsys, work, record, mode):
     (work / "r.json").write_text(json.dumps({**record, "clearance_mode": mode}))
     refused(capsys, "verify", "r.json", "--quiet", message=f"clearance_mode {mode!r} is not one of ccp, links")
 
 
-def test_row15_a_bogus_mode_in_an_executed_motion_is_refused(capsys, work, record):
+def test_a_bogus_mode_in_an_executed_motion_is_refused(capsys, work, record):
     assert tool(capsys, "verify", "--quiet", "--trajectory", "m.npz", _record_csv(work, record))[0] == 0
     with np.load(work / "m.npz") as f:
         arrays = {k: f[k] for k in f.files}
@@ -217,11 +217,11 @@ def _record_csv(work: Path, record: dict) -> str:
     return "path.csv"
 
 
-# Row 19: names in report.md are text: no HTML runs, no table row splits.
+# Names in report.md are text: no HTML runs, no table row splits.
 PAYLOAD = "<img src=x onerror=alert(4)>\nsecond | line"
 
 
-def test_row19_report_escapes_names_in_markdown_and_html(capsys, work):
+def test_report_escapes_names_in_markdown_and_html(capsys, work):
     import sqlite3
 
     from report_db import make_db
@@ -246,8 +246,8 @@ def test_row19_report_escapes_names_in_markdown_and_html(capsys, work):
         assert len(cells) == 1, table[:200]  # every row as many cells as the header
 
 
-# Row 20: an output through a symbolic link writes the link's target; the link stays.
-def test_row20_json_through_a_symlink_writes_its_target(capsys, work, record):
+# An output through a symbolic link writes the link's target; the link stays.
+def test_json_through_a_symlink_writes_its_target(capsys, work, record):
     (work / "results").mkdir()
     (work / "results" / "r.json").write_text("old")
     (work / "link.json").symlink_to("results/r.json")
@@ -256,3 +256,13 @@ def test_row20_json_through_a_symlink_writes_its_target(capsys, work, record):
     assert (work / "link.json").is_symlink() and os.readlink(work / "link.json") == "results/r.json"
     assert json.loads((work / "results" / "r.json").read_text())["success"] is True
     assert sorted(p.name for p in (work / "results").iterdir()) == ["r.json"]  # no temporary file left
+
+
+def test_every_input_bound_is_in_docs_limits():
+    from mjredund import files, model, suites, trajectory
+
+    text = (ROOT / "docs" / "limits.md").read_text()
+    for value in (model.MAX_MODEL_FILE // 2**20, model.MAX_COPIES, model.MAX_KEYFRAMES, model.MAX_NJMAX,
+                  model.MAX_NCONMAX, model.MAX_MODEL_ARRAYS // 2**20, trajectory.MAX_CSV_LINE, trajectory.MAX_TEXT_ITEM,
+                  files.MAX_TEXT_FILE // 2**20, files.MAX_NESTING, files.MAX_INT_DIGITS, suites.MAX_NAME):
+        assert f"{value:,}" in text or str(value) in text, value
