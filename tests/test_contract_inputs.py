@@ -52,7 +52,9 @@ def assert_one_line(proc: subprocess.CompletedProcess, prog: str, message: str) 
     ('<asset><hfield name="h" nrow="30000" ncol="30000" size="1 1 1 1"/></asset>',
      "(hfield 'h': 3433 MiB); at most 256 MiB"),
     ('<worldbody><replicate count="10000000" offset="0 0 1"><geom size="0.01" contype="0" conaffinity="0"/>'
-     '</replicate></worldbody>', '<replicate count="10000000"> makes more than 10000 elements'),
+     '</replicate></worldbody>', '<replicate count="10000000"> makes more than 10000 copies'),
+    ('<worldbody><flexcomp name="f" type="grid" count="21 21 21" spacing="0.1 0.1 0.1" dim="3"/></worldbody>',
+     '<flexcomp count="21 21 21"> makes more than 1000 points'),
 ])
 def test_model_sizes_are_refused_before_mujoco_allocates_them(tmp_path, fragment, message):
     model = tmp_path / "m.xml"
@@ -262,7 +264,8 @@ def test_every_input_bound_is_in_docs_limits():
     from mjredund import files, model, suites, trajectory
 
     text = (ROOT / "docs" / "limits.md").read_text()
-    for value in (model.MAX_MODEL_FILE // 2**20, model.MAX_COPIES, model.MAX_KEYFRAMES, model.MAX_NJMAX,
-                  model.MAX_NCONMAX, model.MAX_MODEL_ARRAYS // 2**20, trajectory.MAX_CSV_LINE, trajectory.MAX_TEXT_ITEM,
-                  files.MAX_TEXT_FILE // 2**20, files.MAX_NESTING, files.MAX_INT_DIGITS, suites.MAX_NAME):
+    for value in (model.MAX_MODEL_FILE // 2**20, model.MAX_COPIES, model.MAX_FLEX_POINTS, model.MAX_KEYFRAMES,
+                  model.MAX_NJMAX, model.MAX_NCONMAX, model.MAX_MODEL_ARRAYS // 2**20, trajectory.MAX_CSV_LINE,
+                  trajectory.MAX_TEXT_ITEM, files.MAX_TEXT_FILE // 2**20, files.MAX_NESTING, files.MAX_INT_DIGITS,
+                  suites.MAX_NAME):
         assert f"{value:,}" in text or str(value) in text, value

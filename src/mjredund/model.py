@@ -28,7 +28,8 @@ MAX_COORDINATE = 1e3  # [m] |position| and size of every element; beyond it the 
 MAX_DATA_MEMORY = 64 * 2**20
 # What a model file may ask MuJoCo to allocate while it is parsed and compiled, refused before that:
 MAX_MODEL_FILE = 64 * 2**20  # [bytes] of the model file and of each file it includes
-MAX_COPIES = 10_000  # elements made by <replicate>, <composite> and <flexcomp> counts (parsing is quadratic in them)
+MAX_COPIES = 10_000  # copies made by <replicate> counts (parsing is quadratic in them)
+MAX_FLEX_POINTS = 1000  # points of <flexcomp> and <composite> grids: 1000 take ~100 MiB of arena, 9261 1.1 GiB
 MAX_KEYFRAMES = 1000  # <size nkey>
 MAX_NJMAX = 1000  # <size njmax>: the arena grows with its square (51 MiB at 1000)
 MAX_NCONMAX = 100_000  # <size nconmax>: ~0.5 kB of arena each
@@ -164,9 +165,11 @@ def _count(text: str | None) -> int:
 def _scan(text: str, base: Path, name: str) -> dict[str, int]:
     """What MuJoCo allocates while it parses, read from the text of the model and every file it includes
     (relative to ``base``, as MuJoCo resolves them) before MuJoCo reads any: refuses more than MAX_COPIES
-    elements made by <replicate> (nested: the product of the counts), <composite> and <flexcomp>; returns
-    the bytes of each <hfield nrow ncol> for :func:`_check_spec`."""
-    pending, seen, copies, arrays = [(text, 1)], set(), 0, {}
+    copies made by <replicate> (nested: the product of the counts) and more than MAX_FLEX_POINTS points of
+    <composite> and <flexcomp> grids (times the copies around them); returns the bytes of each
+    <hfield nrow ncol> for :func:`_check_spec`."""
+    pending, seen, arrays = [(text, 1)], set(), {}
+    made_in_all = {"replicate": 0, "composite": 0, "flexcomp": 0}
     while pending:
         text, outer = pending.pop()
         stack = [outer]
@@ -190,10 +193,12 @@ def _scan(text: str, base: Path, name: str) -> dict[str, int]:
                 arrays[f"hfield '{_attr(attrs, 'name') or len(arrays) + 1}'"] = 4 * cells
                 continue
             made = stack[-1] * _count(_attr(attrs, "count"))
-            copies += made
-            if copies > MAX_COPIES:
+            made_in_all[tag] += made
+            bound = MAX_COPIES if tag == "replicate" else MAX_FLEX_POINTS
+            if made_in_all[tag] > bound:
+                what = "copies" if tag == "replicate" else "points"
                 raise ModelError(f"model {name}: <{tag} count=\"{_attr(attrs, 'count')}\"> makes more than "
-                                 f"{MAX_COPIES} elements (with the counts around it); at most {MAX_COPIES}")
+                                 f"{bound} {what} (with the counts around it); at most {bound}")
             if tag == "replicate" and not empty:
                 stack.append(made)
     _check_arrays(arrays, name)  # MuJoCo's parser allocates height fields already
