@@ -16,7 +16,8 @@ _MJ_TYPE = {"sphere": "sphere", "capsule": "capsule", "cylinder": "cylinder", "b
 _POINT_RADIUS = 1e-4  # the sphere geom that stands for a point in mj_geomDistance
 _DISTMAX = 10.0  # mj_geomDistance returns distmax for pairs farther apart; farther than any placement here
 # MuJoCo's convex collider (used for the cylinder) stops at ccd_tolerance, 1e-6 by default; tightened
-# here so that the comparison resolves 1e-9 m. Its dedicated colliders are exact to rounding anyway.
+# here so that its witness points (fromto) are good to ~1e-7 m rather than ~5e-7. Its distances are within
+# ~5e-11 m of the closed forms either way, and its dedicated colliders (the other shapes) exact to rounding.
 _PAIR_XML = """
 <mujoco>
   <option ccd_tolerance="1e-12" ccd_iterations="1000"/>
@@ -29,7 +30,7 @@ _PAIR_XML = """
   </worldbody>
 </mujoco>
 """
-_MJ_TOL = 1e-9  # [m] what MuJoCo and the closed forms are required to agree to (measured: ≤ 2e-12)
+_MJ_TOL = 1e-9  # [m] what MuJoCo and the closed forms are required to agree to (measured: ≤ 5e-11)
 
 
 def _fmt(v) -> str:
