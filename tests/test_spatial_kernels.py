@@ -13,9 +13,9 @@ from mjredund import chain as chain_mod
 from mjredund import spatial_kernels as sk
 from mjredund.model import DEFAULT_MODEL
 
-# Axes along and against each coordinate axis, then oblique ones either side of where the builder's frame
-# for an axis changes its construction (|a_y| = 0.9).
-SPECIAL_AXES = ["1 0 0", "-1 0 0", "0 1 0", "0 -1 0", "0 0 1", "0 0 -1", "0.45 0.89 0", "0 -0.92 0.3"]
+# The first joints' axes: along and against each coordinate axis, then oblique ones either side of where the
+# builder's frame for an axis changes its construction (|a_y| = 0.9).
+FIRST_AXES = ["1 0 0", "-1 0 0", "0 1 0", "0 -1 0", "0 0 1", "0 0 -1", "0.45 0.89 0", "0 -0.92 0.3"]
 
 
 def long_chain_xml(joints: int = chain_mod.MAX_CHAIN_JOINTS, seed: int = 11) -> str:
@@ -25,7 +25,7 @@ def long_chain_xml(joints: int = chain_mod.MAX_CHAIN_JOINTS, seed: int = 11) -> 
     inner = '<site name="ee" pos="0.03 -0.01 0.05" quat="0.8 0.2 -0.1 0.5"/>'
     bodies = []
     for i in range(joints):
-        axis = SPECIAL_AXES[i] if i < len(SPECIAL_AXES) else " ".join(f"{v:.6f}" for v in rng.normal(size=3))
+        axis = FIRST_AXES[i] if i < len(FIRST_AXES) else " ".join(f"{v:.6f}" for v in rng.normal(size=3))
         bodies.append(f'<joint name="j{i}" axis="{axis}" pos="{_vec(rng, 0.02)}" ref="{rng.uniform(-1, 1):.6f}"/>'
                       '<geom size="0.01"/>')
         if i % 5 == 4:
