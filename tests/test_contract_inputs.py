@@ -45,6 +45,7 @@ def assert_one_line(proc: subprocess.CompletedProcess, prog: str, message: str) 
 @pytest.mark.parametrize(("fragment", "message"), [
     ('<size nuserdata="2000000000"/>', "the model asks for 15259 MiB per simulation state"),
     ('<size memory="10G"/>', "the model asks for 10240 MiB per simulation state"),
+    ('<size memory="0"/>', "<size memory=... nstack=...> gives 0 bytes per simulation state; at least 1 MiB"),
     ('<size nstack="2000000000"/>', "the model asks for 15259 MiB per simulation state"),
     ('<size nkey="100000000"/>', '<size nkey="100000000"> is above 1000'),
     ('<size njmax="100000000"/>', '<size njmax="100000000"> is above 1000'),

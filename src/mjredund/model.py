@@ -26,6 +26,7 @@ MAX_JOINTS = 32  # hinge joints of the chain
 MAX_COORDINATE = 1e3  # [m] |position| and size of every element; beyond it the 1 mm tolerance drowns in rounding
 # Bytes of every MjData (<size memory=...>, the default is ~13 MB here); a run makes about ten of them.
 MAX_DATA_MEMORY = 64 * 2**20
+MIN_DATA_MEMORY = 2**20  # the stock model's simulation overflows its stack below ~100 kB
 # What a model file may ask MuJoCo to allocate while it is parsed and compiled, refused before that:
 MAX_MODEL_FILE = 64 * 2**20  # [bytes] of the model file and of each file it includes
 MAX_COPIES = 10_000  # copies made by <replicate> counts (parsing is quadratic in them)
@@ -219,8 +220,11 @@ def _check_spec(spec: mujoco.MjSpec, name: str, arrays: dict[str, int]) -> None:
     for attr, bound in (("nkey", MAX_KEYFRAMES), ("njmax", MAX_NJMAX), ("nconmax", MAX_NCONMAX)):
         if getattr(spec, attr) > bound:
             raise ModelError(f"model {name}: <size {attr}=\"{getattr(spec, attr)}\"> is above {bound}")
-    arena = spec.memory if spec.memory >= 0 else 8 * max(spec.nstack, 0)
-    _check_data_memory(arena + 8 * max(spec.nuserdata, 0))
+    arena = spec.memory if spec.memory >= 0 else 8 * spec.nstack if spec.nstack >= 0 else None
+    if arena is not None and arena < MIN_DATA_MEMORY:  # MuJoCo's own message would be "could not allocate"
+        raise ModelError(f"model {name}: <size memory=... nstack=...> gives {arena} bytes per simulation state; "
+                         f"at least {MIN_DATA_MEMORY // 2**20} MiB")
+    _check_data_memory((arena or 0) + 8 * max(spec.nuserdata, 0))
     elements = {"body": len(spec.bodies) + 1, "jnt": len(spec.joints), "geom": len(spec.geoms),
                 "site": len(spec.sites), "cam": len(spec.cameras), "tendon": len(spec.tendons),
                 "actuator": len(spec.actuators), "sensor": len(spec.sensors)}
