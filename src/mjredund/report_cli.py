@@ -35,11 +35,8 @@ def _run(args: argparse.Namespace) -> int:
 
     out = check_output_dir(args.out, "--out")  # before reading anything; creates nothing
     t0 = time.perf_counter()
-    con = resultsdb.open_existing(args.db)
-    try:
+    with resultsdb.reading(args.db) as con:  # leaves no -wal or -shm file behind, also when refused
         data = report.collect(con, source=Path(args.db).name)
-    finally:
-        con.close()
     say(f"aggregated {data.counts['runs']} runs in {time.perf_counter() - t0:.1f} s")
     page = report.write_report(data, out, say)  # the folder only now: the database is known good
     say(f"done in {time.perf_counter() - t0:.1f} s")

@@ -6,7 +6,10 @@ figures are the result record's keys under the same names (lengths [m], angles [
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import sqlite3
+from collections.abc import Iterator
 from pathlib import Path
 
 from mjredund.errors import MjRedundError
@@ -73,18 +76,97 @@ CREATE INDEX IF NOT EXISTS runs_by_task ON runs (task_id);
 """
 
 
+_SIDECARS = ("-wal", "-shm")  # SQLite's files beside a WAL database while it is open
+
+
+@functools.cache
+def _columns() -> dict[str, frozenset[str]]:
+    """The columns of each table of SCHEMA."""
+    con = sqlite3.connect(":memory:")
+    try:
+        con.executescript(SCHEMA)
+        return {t: frozenset(r[1] for r in con.execute(f"PRAGMA table_info({t})")) for t in ("tasks", "runs")}
+    finally:
+        con.close()
+
+
+def _kind(con: sqlite3.Connection, path: Path) -> str:
+    """"ours" for a results database of this schema, "empty" for a database with nothing in it; any other
+    is MjRedundError (a file that is no database, another schema, or another program's tables)."""
+    try:
+        version = con.execute("PRAGMA user_version").fetchone()[0]
+        objects = con.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        have = {t: {r[1] for r in con.execute(f"PRAGMA table_info({t})")} for t in _columns() if t in tables}
+    except sqlite3.DatabaseError as exc:
+        raise MjRedundError(f"{path}: not a results database ({exc})") from None
+    if not objects and not version:
+        return "empty"
+    if len(have) < len(_columns()):
+        raise MjRedundError(f"{path}: not a results database (no tasks and runs tables)")
+    if version != SCHEMA_VERSION:
+        raise MjRedundError(f"{path}: results database of schema version {version}, this version reads "
+                            f"{SCHEMA_VERSION}")
+    for table, columns in _columns().items():
+        if missing := sorted(columns - have[table]):
+            raise MjRedundError(f"{path}: not a results database (its table {table} has no column "
+                                f"{', '.join(missing[:3])}{', …' if len(missing) > 3 else ''})")
+    return "ours"
+
+
+def _connect_read_only(path: Path) -> sqlite3.Connection:
+    if not path.is_file():
+        raise MjRedundError(f"results database not found: {path}")
+    try:
+        return sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    except sqlite3.DatabaseError as exc:
+        raise MjRedundError(f"{path}: cannot open the results database ({exc})") from None
+
+
+@contextlib.contextmanager
+def _read_only(path: Path, empty_ok: bool) -> Iterator[sqlite3.Connection]:
+    """``path`` opened read-only and checked (:func:`_kind`); leaving, the -wal and -shm files the read made
+    are gone again (reading a WAL database makes them, and a read-only connection cannot remove them)."""
+    before = {s for s in _SIDECARS if Path(f"{path}{s}").exists()}
+    con = _connect_read_only(path)
+    try:
+        if _kind(con, path) == "empty" and not empty_ok:
+            raise MjRedundError(f"{path}: not a results database (no tasks and runs tables)")
+        yield con
+    finally:
+        con.close()
+        if any(s not in before and Path(f"{path}{s}").exists() for s in _SIDECARS):
+            _fold_sidecars(path)
+
+
+def _fold_sidecars(path: Path) -> None:
+    """Let SQLite remove the -wal and -shm files: the last connection that may write does so as it closes,
+    and it leaves them to any other program that has the database open (deleting them by hand would not)."""
+    with contextlib.suppress(sqlite3.Error):
+        con = sqlite3.connect(path)
+        try:
+            con.execute("SELECT count(*) FROM sqlite_master").fetchone()
+        finally:
+            con.close()
+
+
+def check(path: str | Path) -> None:
+    """MjRedundError, with nothing changed, unless ``path`` is missing, empty or a results database of this
+    schema: what :func:`create` may open."""
+    path = Path(path)
+    if path.is_file() and path.stat().st_size:
+        with _read_only(path, empty_ok=True):
+            pass
+
+
 def create(path: str | Path) -> sqlite3.Connection:
     """Open (creating it and its folder if needed) a results database at ``path`` in WAL mode, schema in
-    place."""
+    place. An existing file is checked read-only first (:func:`check`): another program's database is never
+    changed, not even to WAL."""
+    check(path)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     con = sqlite3.connect(str(path))
     con.execute("PRAGMA journal_mode=WAL")
-    version = con.execute("PRAGMA user_version").fetchone()[0]
-    has_tables = con.execute("SELECT count(*) FROM sqlite_master WHERE type = 'table'").fetchone()[0]
-    if has_tables and version != SCHEMA_VERSION:
-        con.close()
-        raise MjRedundError(f"{path}: results database of schema version {version}, this version reads "
-                            f"{SCHEMA_VERSION}")
     with con:
         con.executescript(SCHEMA)
         con.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
@@ -92,21 +174,20 @@ def create(path: str | Path) -> sqlite3.Connection:
 
 
 def open_existing(path: str | Path) -> sqlite3.Connection:
-    """Open an existing results database read-only; MjRedundError if missing or of another schema."""
+    """Open an existing results database read-only; MjRedundError if missing or not one of this schema.
+    Closing it may leave -wal and -shm files beside it: :func:`reading` does not."""
     path = Path(path)
-    if not path.is_file():
-        raise MjRedundError(f"results database not found: {path}")
+    con = _connect_read_only(path)
     try:
-        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-        version = con.execute("PRAGMA user_version").fetchone()[0]
-        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-    except sqlite3.DatabaseError as exc:
-        raise MjRedundError(f"{path}: not a results database ({exc})") from None
-    if not {"tasks", "runs"} <= tables:
+        if _kind(con, path) == "empty":
+            raise MjRedundError(f"{path}: not a results database (no tasks and runs tables)")
+    except MjRedundError:
         con.close()
-        raise MjRedundError(f"{path}: not a results database (no tasks and runs tables)")
-    if version != SCHEMA_VERSION:
-        con.close()
-        raise MjRedundError(f"{path}: results database of schema version {version}, this version reads "
-                            f"{SCHEMA_VERSION}")
+        raise
     return con
+
+
+def reading(path: str | Path) -> contextlib.AbstractContextManager[sqlite3.Connection]:
+    """``with reading(path) as con``: an existing results database read-only, as :func:`open_existing`;
+    leaving, the -wal and -shm files the read made are removed, also when the database is refused."""
+    return _read_only(Path(path), empty_ok=False)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import time
 import tomllib
 from collections import Counter
 from collections.abc import Callable
@@ -34,6 +35,7 @@ _HOME_STARTS = 200  # random starts of the Gauss–Newton home search (n > 4)
 _HOME_ITERATIONS = 30
 _HOME_POSE_TOL = 1e-12  # [m, rad] the home meets the start pose to rounding
 _MAX_DRAWS_PER_TASK = 1000  # a family that yields fewer than 1 task in this many draws is refused
+_PROGRESS_FIRST, _PROGRESS_EVERY = 1.0, 5.0  # [s] to the first progress line of a generation, then between
 
 # Keys of a family (also valid at the top level of a suite file, as every family's defaults).
 FAMILY_KEYS = {
@@ -441,20 +443,29 @@ def mjcf(name: str, d: Draw, home: np.ndarray, steps: int, step: float) -> str:
     return "\n".join(lines)
 
 
-def generate(suite: Suite, feasibility: Callable[[Task], None] | None = None) -> Generation:
+def generate(suite: Suite, feasibility: Callable[[Task], None] | None = None,
+             progress: Callable[[str], None] | None = None) -> Generation:
     """The suite's tasks: its model files first, then ``count`` generated ones, family by family.
 
     With ``feasible_only`` a candidate is kept only if ``feasibility`` (default :func:`task_feasibility`)
-    finds a path in at least one mode; the candidates thrown away are counted by reason.
+    finds a path in at least one mode; the candidates thrown away are counted by reason. ``progress``
+    gets a line after ``_PROGRESS_FIRST`` seconds and then every ``_PROGRESS_EVERY`` (the feasibility of
+    a candidate takes about a second).
     """
     gen = Generation([task_from_file(p, suite.name) for p in suite.models])
     rng = np.random.default_rng(suite.seed)
     feasibility = task_feasibility if feasibility is None else feasibility
     counts = _apportion(suite.count, [f["weight"] for f in suite.families]) if suite.count else []
     index = 0
+    start, wait = time.monotonic(), _PROGRESS_FIRST
     for fam, want in zip(suite.families, counts, strict=True):
         kept = 0
         while kept < want:
+            elapsed = time.monotonic() - start
+            if progress is not None and elapsed >= wait:
+                progress(f"suite {suite.name}: {len(gen.tasks)} of {len(suite.models) + suite.count} tasks from "
+                         f"{gen.draws} draws, {elapsed:.0f} s")
+                wait = elapsed + _PROGRESS_EVERY
             gen.draws += 1
             if gen.draws > _MAX_DRAWS_PER_TASK * (len(gen.tasks) + 1):
                 raise MjRedundError(f"suite '{suite.name}': family '{fam['name']}' yields almost no usable "
@@ -509,8 +520,10 @@ def task_from_file(path: Path, suite: str | None = None) -> Task:
     return Task(path.stem, text, arm.n, suite)
 
 
-def load_tasks(spec: str | Path) -> tuple[list[Task], Generation | None]:
-    """The tasks of ``--tasks``: a suite file (.toml), a folder of MJCF files, or one MJCF file."""
+def load_tasks(spec: str | Path,
+               progress: Callable[[str], None] | None = None) -> tuple[list[Task], Generation | None]:
+    """The tasks of ``--tasks``: a suite file (.toml), a folder of MJCF files, or one MJCF file; ``progress``
+    as :func:`generate`'s."""
     path = Path(spec)
     if path.is_dir():
         files = sorted(p for p in path.iterdir() if p.suffix == ".xml")
@@ -520,7 +533,7 @@ def load_tasks(spec: str | Path) -> tuple[list[Task], Generation | None]:
     if not path.is_file():
         raise MjRedundError(f"--tasks: no such file or folder: {path}")
     if path.suffix == ".toml":
-        gen = generate(read_suite(path))
+        gen = generate(read_suite(path), progress=progress)
         return gen.tasks, gen
     if path.suffix == ".xml":
         return [task_from_file(path)], None

@@ -10,29 +10,37 @@ becomes a row with status ``error`` or ``timeout``.
 
 from __future__ import annotations
 
+import asyncio
 import atexit
 import collections
+import contextlib
+import functools
 import hashlib
 import importlib
 import json
+import logging
 import multiprocessing as mp
 import multiprocessing.connection
 import shutil
 import signal
 import socket
+import sys
 import tempfile
 import time
 import traceback
+import urllib.parse
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import metadata
+from multiprocessing import resource_tracker
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mjredund import resultsdb
+from mjredund.cli_support import one_line
 from mjredund.errors import MjRedundError
 from mjredund.task import CLEARANCE_MODES
 
@@ -108,7 +116,7 @@ _TASK_DIR: list[Path] = []  # this process's folder of task model files, made wh
 def _task_file(task_id: str, name: str, model: str) -> Path:
     """The task's MJCF text as a file of this worker process (a method may read the model file, as mink
     does to build its planning copy): ``<tmp>/<task_id>/<name>.xml``, so the arm keeps the task's name."""
-    if not _TASK_DIR:
+    if not _TASK_DIR:  # a local worker was given one inside its pool's folder; elsewhere its own
         _TASK_DIR.append(Path(tempfile.mkdtemp(prefix="mjredund-tasks-")))
         atexit.register(shutil.rmtree, _TASK_DIR[0], True)
     path = _TASK_DIR[0] / task_id / f"{name}.xml"
@@ -228,36 +236,57 @@ class InlinePool:
         for key, job in jobs:
             yield key, execute(job)
 
-    def close(self) -> None:
+    def close(self, at_once: bool = False) -> None:
         pass
 
 
-def _worker_main(conn, plugins: Sequence[str]) -> None:
-    """A local worker: jobs in, rows out, over one pipe, until told to stop (None) or the pipe closes."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
+def _worker_main(conn, plugins: Sequence[str], folder: str) -> None:
+    """A local worker: jobs in, rows out, over one pipe, until told to stop (None) or the pipe closes.
+
+    It was started with SIGINT blocked (:func:`_without_ctrl_c`), so that a Ctrl-C to the whole process
+    group never reaches it, not even while it imports: the driver handles it and kills its workers.
+    SIGTERM stays the default, which ends it without a word. A driver gone (killed) is the end of the pipe.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})  # a script may block it for its driver
+    _TASK_DIR.append(Path(tempfile.mkdtemp(dir=folder)))  # removed with the pool's folder by the driver
     import mjredund.results  # noqa: F401 — before "ready", so that no case's clock pays for imports
     import mjredund.solvers  # noqa: F401
 
     import_plugins(plugins)
-    conn.send(("ready", None))
-    while True:
-        try:
+    try:
+        conn.send(("ready", None))
+        while True:
             msg = conn.recv()
-        except EOFError:
-            return
-        if msg is None:
-            return
-        key, job = msg
-        conn.send((key, execute(job)))
+            if msg is None:
+                return
+            key, job = msg
+            conn.send((key, execute(job)))
+    except (EOFError, OSError):  # the driver closed the pipe or died
+        return
+
+
+@contextlib.contextmanager
+def _without_ctrl_c() -> Iterator[None]:
+    """SIGINT blocked in this thread: a process started meanwhile inherits the block (through exec), and a
+    Ctrl-C that comes meanwhile waits for the end of the block."""
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 class _Worker:
     """One spawned worker process, its pipe, and the jobs sent to it in order (the first is running)."""
 
-    def __init__(self, ctx, plugins):
+    def __init__(self, ctx, plugins, folder: str):
         self.conn, child = ctx.Pipe()
-        self.process = ctx.Process(target=_worker_main, args=(child, tuple(plugins)), daemon=True)
-        self.process.start()
+        self.process = ctx.Process(target=_worker_main, args=(child, tuple(plugins), folder), daemon=True)
+        resource_tracker.ensure_running()  # when it starts, it unblocks SIGINT: not inside the block below
+        with _without_ctrl_c():
+            self.process.start()
         child.close()
         self.ready = False
         self.jobs: collections.deque[tuple[str, dict]] = collections.deque()
@@ -267,13 +296,13 @@ class _Worker:
     def begin(self) -> None:
         self.started, self.started_at = time.monotonic(), _now()
 
-    def stop(self, kill: bool = False) -> None:
-        if not kill and self.process.is_alive():
-            try:
-                self.conn.send(None)
-            except OSError:
-                pass
-            self.process.join(_CLOSE_WAIT)
+    def ask_to_stop(self) -> None:
+        with contextlib.suppress(OSError):
+            self.conn.send(None)
+
+    def stop(self, wait: float = 0.0) -> None:
+        """End the process: it had ``wait`` seconds to exit when asked, then it is killed."""
+        self.process.join(wait)
         if self.process.is_alive():
             self.process.kill()
             self.process.join()
@@ -298,18 +327,28 @@ class LocalPool:
         self._failed_starts = 0
         self._size = workers
         self._workers: list[_Worker] = []  # started by the first run that has jobs
+        self._folder = ""  # the workers' task model files, removed by close()
+
+    def _start(self) -> _Worker:
+        if not self._folder:
+            self._folder = tempfile.mkdtemp(prefix="mjredund-tasks-")
+            # Also at exit, for a close() that a Ctrl-C cut short.
+            self._remove_folder = functools.partial(shutil.rmtree, self._folder, True)
+            atexit.register(self._remove_folder)
+        return _Worker(self._ctx, self._plugins, self._folder)
 
     def _replace(self, w: _Worker, queue: collections.deque) -> None:
         """Kill ``w`` and start another; the jobs queued behind its running one go back to the queue."""
         rest = list(w.jobs)[1:]
         queue.extendleft(reversed(rest))
-        w.stop(kill=True)
-        self._workers[self._workers.index(w)] = _Worker(self._ctx, self._plugins)
+        w.stop()
+        self._workers[self._workers.index(w)] = self._start()
 
     def run(self, jobs: Iterable[tuple[str, dict]]) -> Iterator[tuple[str, dict]]:
         queue = collections.deque(jobs)
         if queue and not self._workers:
-            self._workers = [_Worker(self._ctx, self._plugins) for _ in range(min(self._size, len(queue)))]
+            for _ in range(min(self._size, len(queue))):
+                self._workers.append(self._start())
         while queue or any(w.jobs for w in self._workers):
             for w in list(self._workers):
                 while w.ready and len(w.jobs) < self._DEPTH and queue:
@@ -372,9 +411,81 @@ class LocalPool:
         return {"status": status, "error": text, "host": socket.gethostname(), "started_at": w.started_at,
                 "wall_s": time.monotonic() - w.started}
 
-    def close(self) -> None:
+    def close(self, at_once: bool = False) -> None:
+        """Stop the workers: idle ones are asked to exit, busy ones (and all, ``at_once``) are killed."""
+        idle = [] if at_once else [w for w in self._workers if not w.jobs]
+        for w in idle:
+            w.ask_to_stop()
         for w in self._workers:
-            w.stop(kill=bool(w.jobs))
+            w.stop(_CLOSE_WAIT if w in idle else 0.0)
+        self._workers = []
+        if self._folder:
+            self._remove_folder()
+            atexit.unregister(self._remove_folder)
+            self._folder = ""
+
+
+SCHEDULER_TIMEOUT = 10.0  # [s] for a Dask scheduler to answer --scheduler, else it is refused
+_SCHEMES = ("tcp", "tls", "ws", "wss")  # the networks distributed speaks (inproc:// is its own process's)
+
+
+def scheduler_address(text: str) -> tuple[str, str, int]:
+    """``--scheduler`` ``[SCHEME://]HOST:PORT`` as (address, host, port); MjRedundError for anything else."""
+    scheme, sep, rest = text.strip().partition("://")
+    if not sep:
+        scheme, rest = "tcp", text.strip()
+    bad = MjRedundError(f"--scheduler takes a Dask scheduler's address, [tcp://]HOST:PORT, not '{one_line(text)}'")
+    if scheme not in _SCHEMES:
+        raise bad
+    try:
+        parts = urllib.parse.urlsplit(f"{scheme}://{rest}")
+        host, port = parts.hostname, parts.port
+    except ValueError:  # an unclosed [ of an IPv6 host, a port that is no number or above 65535
+        raise bad from None
+    if not host or not port or parts.path or parts.query or parts.fragment or parts.username is not None:
+        raise bad
+    return f"{scheme}://{rest}", host, port
+
+
+async def _identity(address: str, host: str, port: int) -> Any:
+    _, writer = await asyncio.open_connection(host, port)  # a closed port or an unknown host: at once
+    writer.close()
+    from distributed.core import rpc
+
+    async with rpc(address, timeout=SCHEDULER_TIMEOUT) as remote:
+        return await remote.identity()
+
+
+def check_scheduler(address: str, host: str, port: int) -> None:
+    """MjRedundError unless a Dask scheduler answers at ``address`` within SCHEDULER_TIMEOUT.
+
+    Asked here, under one deadline, rather than by ``Client``: whatever else listens on the port (a web
+    server, a port that sends random bytes, one that never answers) would keep a Client waiting for good,
+    or fail with a misleading allocation error, and a Client that failed to start prints a traceback when
+    it is collected.
+    """
+    try:
+        info = asyncio.run(asyncio.wait_for(_identity(address, host, port), SCHEDULER_TIMEOUT))
+    except TimeoutError:
+        raise MjRedundError(f"--scheduler: no Dask scheduler answered at {address} within "
+                            f"{SCHEDULER_TIMEOUT:g} s") from None
+    except ConnectionRefusedError:
+        raise MjRedundError(f"--scheduler: nothing listens at {address}") from None
+    except OSError as exc:
+        raise MjRedundError(f"--scheduler: cannot reach {address}: {exc.strerror or exc}") from None
+    except Exception:  # noqa: BLE001 — whatever a stranger's bytes make distributed raise
+        info = None
+    kind = info.get("type") if isinstance(info, dict) else None
+    if kind != "Scheduler":
+        what = f"a Dask {one_line(kind)}, not a scheduler" if isinstance(kind, str) else "not a Dask scheduler"
+        raise MjRedundError(f"--scheduler: what answers at {address} is {what}")
+
+
+def _quiet_distributed() -> None:
+    """distributed logs multi-line reports (and tracebacks) to stderr; the sweep reports in its own lines
+    and rows."""
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 class DaskPool:
@@ -382,15 +493,17 @@ class DaskPool:
     at most one job per worker thread in flight, so a job's clock starts about when it does, and restarts
     the worker of a job past ``case_timeout`` [s] (a running task cannot be stopped otherwise)."""
 
-    def __init__(self, address: str, plugins: Sequence[str] = (), case_timeout: float | None = None,
-                 connect_timeout: float = 10.0):
+    def __init__(self, address: str, plugins: Sequence[str] = (), case_timeout: float | None = None):
+        address, host, port = scheduler_address(address)
         import_plugins(plugins)  # fail here, not on every worker
         try:
             from distributed import Client
         except ImportError:
             raise MjRedundError("--scheduler needs the 'distributed' package (pip install distributed)") from None
+        _quiet_distributed()
+        check_scheduler(address, host, port)
         try:
-            self.client = Client(address, timeout=connect_timeout, set_as_default=False)
+            self.client = Client(address, timeout=SCHEDULER_TIMEOUT, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:
             raise MjRedundError(f"--scheduler: cannot reach a Dask scheduler at {address}: {exc}") from None
         self.description = f"Dask scheduler {address}"
@@ -441,8 +554,9 @@ class DaskPool:
                             yield key, {"status": "timeout", "started_at": started_at, "wall_s": now - start,
                                         "error": f"case ran past --case-timeout {self._timeout:g} s"}
         finally:
-            for fut in running:
-                fut.cancel()
+            if running:
+                with contextlib.suppress(Exception):  # a scheduler gone: nothing is left to cancel
+                    self.client.cancel(list(running))
 
     def _stop(self, fut) -> None:
         """Cancel a running task and restart the worker that runs it."""
@@ -454,8 +568,9 @@ class DaskPool:
             except Exception:  # noqa: BLE001 — a worker without a nanny: it finishes the task and goes on
                 pass
 
-    def close(self) -> None:
-        self.client.close()
+    def close(self, at_once: bool = False) -> None:
+        with contextlib.suppress(Exception):  # a scheduler gone away: the client is closed all the same
+            self.client.close(timeout=_CLOSE_WAIT)
 
 
 # ----------------------------------------------------------------------------------------------- driver
@@ -506,6 +621,50 @@ def _job(case: Case, task, simulate: bool, step_time: float) -> dict[str, Any]:
             "simulate": simulate, "step_time": step_time}
 
 
+PROGRESS_EVERY = 5.0  # [s] between the progress lines of a sweep whose stderr is not a terminal
+
+
+class _Progress:
+    """A phase's progress on stderr: tqdm's bar on a terminal; elsewhere (a log file, a pipe) a plain line
+    every PROGRESS_EVERY seconds, since the bar's carriage-return updates would fill the log."""
+
+    def __init__(self, desc: str, unit: str, total: int, initial: int, enabled: bool, leave: bool = True):
+        self.desc, self.unit, self.total, self.n = desc, unit, total, initial
+        self.enabled = enabled
+        self.start = self.last = time.monotonic()
+        self.bar = None
+        if enabled and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, desc=desc, unit=unit, dynamic_ncols=True, leave=leave)
+
+    def __enter__(self) -> _Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+    def update(self, written: collections.Counter | None = None) -> None:
+        """One more done; ``written``: the rows by status so far."""
+        self.n += 1
+        counts = "" if written is None else ", ".join(f"{s} {written[s]}" for s in resultsdb.STATUSES)
+        if self.bar is not None:
+            self.bar.update()
+            if counts:
+                self.bar.set_postfix_str(counts, refresh=False)
+        elif self.enabled and time.monotonic() - self.last >= PROGRESS_EVERY:
+            self.last = time.monotonic()
+            done = f"{self.desc}: {self.n}/{self.total} {self.unit}s" + (f" ({counts})" if counts else "")
+            print(f"{done}, {self.last - self.start:.0f} s", file=sys.stderr, flush=True)
+
+    def write(self, text: str) -> None:
+        if self.bar is not None:
+            self.bar.write(text, file=sys.stderr)
+        else:
+            print(text, file=sys.stderr, flush=True)
+
+
 def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate: bool = False,
               step_time: float = 0.05, retry_errors: bool = False, progress: bool = True,
               feasibility: bool = True, on_row: Callable[[dict], None] | None = None) -> Outcome:
@@ -515,8 +674,6 @@ def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate
     from the task's optimal runs where the sweep has them, else computed on the pool, once per task.
     ``on_row`` sees each row after its commit. KeyboardInterrupt propagates; every committed row stays.
     """
-    from tqdm import tqdm
-
     by_id = {t.task_id: t for t in tasks}
     con = _open(db_path)
     try:
@@ -530,8 +687,7 @@ def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate
         todo = [c for c in cases if c.run_key not in done]
         written: collections.Counter = collections.Counter()
         jobs = [(c.run_key, _job(c, by_id[c.task_id], simulate, step_time)) for c in todo]
-        with tqdm(total=len(keys), initial=len(keys) - len(todo), desc="sweep", unit="case",
-                  disable=not progress, dynamic_ncols=True) as bar:
+        with _Progress("sweep", "case", len(keys), len(keys) - len(todo), progress) as bar:
             for key, out in pool.run(jobs):
                 case = keys[key]
                 row = {"run_key": key, "task_id": case.task_id, "method": case.method, "mode": case.mode,
@@ -539,9 +695,7 @@ def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate
                 with con:
                     con.execute(_INSERT, [row.get(c) for c in _RUN_COLUMNS])
                 written[row["status"]] += 1
-                bar.update()
-                bar.set_postfix_str(f"ok {written['ok']} failed {written['failed']} "
-                                    f"error {written['error'] + written['timeout']}", refresh=False)
+                bar.update(written)
                 if on_row is not None:
                     on_row(row)
         feas_done = _fill_feasibility(con, by_id, pool, progress) if feasibility else 0
@@ -552,8 +706,6 @@ def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate
 
 def _fill_feasibility(con, by_id: dict, pool, progress: bool) -> int:
     """Feasibility and optimum of the four-joint tasks that lack them, per mode; how many were filled."""
-    from tqdm import tqdm
-
     unknown = [(tid, mode) for mode in CLEARANCE_MODES
                for (tid,) in con.execute(f"SELECT task_id FROM tasks WHERE n_joints = 4 AND feasible_{mode} IS NULL")
                if tid in by_id]
@@ -572,8 +724,7 @@ def _fill_feasibility(con, by_id: dict, pool, progress: bool) -> int:
                 filled += 1
     jobs = [(f"{tid}:{mode}", {"kind": "feasibility", "task_id": tid, "mode": mode, "name": by_id[tid].name,
                                "model": by_id[tid].model}) for tid, mode in unknown if (tid, mode) not in found]
-    with tqdm(total=len(jobs), desc="feasibility", unit="task·mode", disable=not progress or not jobs,
-              leave=False) as bar:
+    with _Progress("feasibility", "task·mode", len(jobs), 0, progress and bool(jobs), leave=False) as bar:
         for key, out in pool.run(jobs):
             tid, _, mode = key.partition(":")
             if out["status"] == "ok":
@@ -613,6 +764,7 @@ def summary_rows(db_path, cases: Sequence[Case]) -> tuple[list[str], list[list[A
 MAX_SEED = 2**63 - 1  # a seed fits the database's signed 64-bit INTEGER
 MAX_SEEDS = 100_000  # distinct seeds of one sweep
 MAX_CASES = 1_000_000  # cases of one sweep: ~1 kB each in the driver's memory while it runs
+MAX_GRID = 10_000  # --param combinations of one method: each is checked by its parameter dataclass first
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -659,3 +811,9 @@ def default_workers() -> int:
     import os
 
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def max_workers() -> int:
+    """The most local workers a sweep starts: one per core (a solver holds its core, so more would only
+    share them, at ~200 MB each), and two on any machine, so that a command runs the same everywhere."""
+    return max(2, default_workers())

@@ -57,15 +57,8 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     from mjredund.cli_support import run_main
 
-    return run_main(prog, lambda: _interruptible(build_parser(prog).parse_args(argv), prog))
-
-
-def _interruptible(args: argparse.Namespace, prog: str = PROG) -> int:
-    try:
-        return _run(args)
-    except KeyboardInterrupt:
-        print(f"{prog}: the rows written so far are kept; the same command resumes", file=sys.stderr)
-        raise
+    return run_main(prog, lambda: _run(build_parser(prog).parse_args(argv)),
+                    interrupted_note="the rows written so far are kept, the same command resumes")
 
 
 def parse_grid(items: list[str], methods: list[str]) -> dict[str, list[dict[str, Any]]]:
@@ -75,7 +68,7 @@ def parse_grid(items: list[str], methods: list[str]) -> dict[str, list[dict[str,
     from mjredund.params import parse_text
     from mjredund.solvers import get_method
 
-    values: dict[str, dict[str, list[Any]]] = {}
+    texts: dict[str, dict[str, list[str]]] = {}
     for item in items:
         lhs, sep, rhs = item.partition("=")
         method, dot, name = lhs.strip().rpartition(".")
@@ -83,18 +76,24 @@ def parse_grid(items: list[str], methods: list[str]) -> dict[str, list[dict[str,
             raise ParameterError(f"--param takes METHOD.NAME=V1,V2,…, not '{item}'")
         if method not in methods:
             raise ParameterError(f"--param {item}: method '{method}' is not swept (--methods: {', '.join(methods)})")
-        if name in values.get(method, {}):
+        if name in texts.get(method, {}):
             raise ParameterError(f"--param {method}.{name} is given twice")
-        entry = get_method(method)
-        try:
-            typed = [parse_text(entry.params, name, v) for v in sweep.split_values(rhs)]
-        except MjRedundError as exc:
-            raise ParameterError(f"--param {method}.{name}: {exc}") from None
-        values.setdefault(method, {})[name] = typed
+        texts.setdefault(method, {})[name] = sweep.split_values(rhs)
     grids = {}
-    for method, by_name in values.items():
-        names = list(by_name)
-        combos = [dict(zip(names, vs, strict=True)) for vs in itertools.product(*by_name.values())]
+    for method, by_name in texts.items():
+        counts = [len(v) for v in by_name.values()]
+        if math.prod(counts) > sweep.MAX_GRID:  # counted, not made: a product of lists grows past any memory
+            raise ParameterError(f"--param: the values of {method} make {math.prod(counts)} combinations "
+                                 f"({' × '.join(map(str, counts))}), above the {sweep.MAX_GRID} one sweep may "
+                                 "run; split it")
+        values = {}
+        for name, vs in by_name.items():
+            try:
+                values[name] = [parse_text(get_method(method).params, name, v) for v in vs]
+            except MjRedundError as exc:
+                raise ParameterError(f"--param {method}.{name}: {exc}") from None
+        names = list(values)
+        combos = [dict(zip(names, vs, strict=True)) for vs in itertools.product(*values.values())]
         for c in combos:
             get_method(method).make_params(c)  # a combination the dataclass refuses: now, not in every case
         grids[method] = combos
@@ -108,11 +107,11 @@ def _check_db(path: Path) -> None:
 
     check_output_file(path, "--db")
     if path.exists():
-        resultsdb.open_existing(path).close()  # another schema or not a database: one line, untouched
+        resultsdb.check(path)  # another schema or not a database: one line, untouched
 
 
 def _run(args: argparse.Namespace) -> int:
-    from mjredund import suites, sweep
+    from mjredund import sweep
     from mjredund.solvers import METHODS
 
     sweep.import_plugins(args.plugin)
@@ -133,8 +132,10 @@ def _run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.scheduler:
         raise ParameterError("--workers and --scheduler exclude each other: local processes or a Dask cluster")
     workers = sweep.default_workers() if args.workers is None else args.workers
-    if workers < 0:
-        raise ParameterError(f"--workers must be ≥ 0, it is {workers}")
+    if not 0 <= workers <= sweep.max_workers():
+        raise ParameterError(f"--workers must be in [0, {sweep.max_workers()}] (one per core), it is {workers}")
+    if args.scheduler:
+        sweep.scheduler_address(args.scheduler)  # its form now; whether it answers once the input is known good
     if args.case_timeout is not None:
         if not (math.isfinite(args.case_timeout) and args.case_timeout > 0):
             raise ParameterError(f"--case-timeout must be a positive number of seconds, it is {args.case_timeout:g}")
@@ -145,32 +146,22 @@ def _run(args: argparse.Namespace) -> int:
     db = Path(args.db)
     _check_db(db)
 
-    tasks, gen = suites.load_tasks(args.tasks)
-    if args.sim:
-        from mjredund.simulate import check_step_time
-
-        for t in tasks:
-            check_step_time(args.step_time, t.arm().model.opt.timestep)
-    cases = sweep.plan_cases(tasks, methods, modes, seeds, grids)
-    if not cases:
-        raise ParameterError("the sweep has no cases (the optimum needs four-joint tasks)")
     say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr, flush=True))
-    if gen is not None and gen.rejected:
-        say(f"suite: {len(gen.tasks)} tasks from {gen.draws} draws; thrown away "
-            f"{gen.rejected_fraction:.0%}: " + ", ".join(f"{n} {why}" for why, n in gen.rejected.items()))
-
-    if args.scheduler:
+    if args.scheduler:  # asked before the suite is generated, which may take a while
         pool = sweep.DaskPool(args.scheduler, args.plugin, args.case_timeout)
     elif workers == 0:
         pool = sweep.InlinePool(args.plugin)
     else:
         pool = sweep.LocalPool(workers, args.plugin, args.case_timeout)
-    say(f"{len(tasks)} tasks, {len(cases)} cases on {pool.description} → {db}")
     try:
+        tasks, cases = _plan(args, methods, modes, seeds, grids, say)
+        say(f"{len(tasks)} tasks, {len(cases)} cases on {pool.description} → {db}")
         out = sweep.run_sweep(db, tasks, cases, pool, simulate=args.sim, step_time=args.step_time,
                               retry_errors=args.retry_errors, progress=not args.quiet)
-    finally:
-        pool.close()
+    except BaseException:
+        pool.close(at_once=True)  # interrupted (or bad input): nothing running is worth waiting for
+        raise
+    pool.close()
     if not args.quiet:
         from mjredund.table import text_table
 
@@ -180,3 +171,22 @@ def _run(args: argparse.Namespace) -> int:
         print(f"{sum(w.values())} runs written ({w['ok']} ok, {w['failed']} failed, {w['error']} error, "
               f"{w['timeout']} timeout), {out.skipped} already in {db}")
     return 0
+
+
+def _plan(args: argparse.Namespace, methods, modes, seeds, grids, say) -> tuple[list, list]:
+    """The tasks of ``--tasks`` (a suite is generated, with progress lines) and the sweep's cases."""
+    from mjredund import suites, sweep
+
+    tasks, gen = suites.load_tasks(args.tasks, progress=say)
+    if args.sim:
+        from mjredund.simulate import check_step_time
+
+        for t in tasks:
+            check_step_time(args.step_time, t.arm().model.opt.timestep)
+    cases = sweep.plan_cases(tasks, methods, modes, seeds, grids)
+    if not cases:
+        raise ParameterError("the sweep has no cases (the optimum needs four-joint tasks)")
+    if gen is not None and gen.rejected:
+        say(f"suite: {len(gen.tasks)} tasks from {gen.draws} draws; thrown away "
+            f"{gen.rejected_fraction:.0%}: " + ", ".join(f"{n} {why}" for why, n in gen.rejected.items()))
+    return tasks, cases
