@@ -477,3 +477,11 @@ def test_a_sweep_logging_to_a_file_prints_plain_lines_with_timeouts_apart(suite_
     progress = [line for line in err.splitlines() if line.startswith("sweep: ")]
     assert len(progress) == 4
     assert re.fullmatch(r"sweep: 4/4 cases \(ok \d, failed \d, error 0, timeout 2\), \d+ s", progress[-1])
+
+
+def test_the_sweep_bounds_are_in_docs_limits():
+    text = (ROOT / "docs" / "limits.md").read_text()
+    for value in (sweep.MAX_GRID, sweep.MAX_CASES, sweep.MAX_SEEDS):
+        assert f"{value:,}" in text, value
+    assert f"answer within {sweep.SCHEDULER_TIMEOUT:g} s" in text
+    assert f"plain line every {sweep.PROGRESS_EVERY:g} s" in text
