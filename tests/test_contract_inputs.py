@@ -270,3 +270,27 @@ def test_every_input_bound_is_in_docs_limits():
                   trajectory.MAX_TEXT_ITEM, files.MAX_TEXT_FILE // 2**20, files.MAX_NESTING, files.MAX_INT_DIGITS,
                   suites.MAX_NAME):
         assert f"{value:,}" in text or str(value) in text, value
+
+
+# Found by the fuzz targets: a damaged file is bad input, not a bug.
+def test_an_executed_motion_with_text_for_a_number_is_refused(capsys, work, record):
+    assert tool(capsys, "verify", "--quiet", "--trajectory", "m.npz", _record_csv(work, record))[0] == 0
+    with np.load(work / "m.npz") as f:
+        arrays = {k: f[k] for k in f.files}
+    np.savez(work / "bad.npz", **{**arrays, "step_time": np.array("")})
+    refused(capsys, "verify", "--executed", "bad.npz", "--quiet", message="bad.npz: 'step_time' must hold numbers")
+
+
+def test_a_database_whose_params_are_not_json_is_refused(capsys, work):
+    import sqlite3
+
+    from report_db import make_db
+
+    make_db(work / "db.sqlite")
+    con = sqlite3.connect(work / "db.sqlite")
+    with con:
+        con.execute("UPDATE runs SET params = 'not json'")
+    con.close()
+    refused(capsys, "report", "db.sqlite", "--out", "rep", "--quiet",
+            message="db.sqlite: its runs cannot be read (malformed JSON)")
+    assert not (work / "rep").exists()

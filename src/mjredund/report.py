@@ -113,7 +113,16 @@ class ReportData:
 
 
 def collect(con: sqlite3.Connection, source: str = "") -> ReportData:
-    """Aggregate a results database (opened with :func:`mjredund.resultsdb.open_existing`)."""
+    """Aggregate a results database (opened with :func:`mjredund.resultsdb.open_existing`); MjRedundError
+    if its rows cannot be read (a damaged file, or a column such as params that is not JSON)."""
+    try:
+        return _collect(con, source)
+    except sqlite3.DatabaseError as exc:
+        raise MjRedundError(f"{source or 'the database'}: its runs cannot be read ({exc}); the database is "
+                            "damaged or was not written by a sweep") from None
+
+
+def _collect(con: sqlite3.Connection, source: str) -> ReportData:
     runs = con.execute("SELECT count(*) FROM runs").fetchone()[0]
     if runs == 0:
         raise MjRedundError(f"{source or 'the database'}: no runs to report")

@@ -322,6 +322,9 @@ def _check_executed_header(shape: tuple[int, ...], dtype: np.dtype, key: str, ar
     if len(shape) != ndim:
         raise MjRedundError(f"{path}: '{key}' must have {ndim} dimension(s), it has {len(shape)}")
     source = f"{path}: '{key}'"
+    text = key in ("format", "interpolation", "model_sha256")
+    if dtype.kind not in ("US" if text else "iuf"):
+        raise MjRedundError(f"{source} must hold {'text' if text else 'numbers'}, it holds {dtype}")
     if key == "q_refs":
         check_shape(shape, arm, f"{path}: q_refs", whole=False)
     elif ndim == 0:
