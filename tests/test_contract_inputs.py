@@ -203,11 +203,16 @@ def test_a_bogus_recorded_clearance_mode_is_refused(capsys, work, record, mode):
     refused(capsys, "verify", "r.json", "--quiet", message=f"clearance_mode {mode!r} is not one of ccp, links")
 
 
-def test_a_bogus_mode_in_an_executed_motion_is_refused(capsys, work, record):
+def _executed_with(capsys, work: Path, record: dict, key: str, value: np.ndarray) -> None:
+    """bad.npz: the executed motion of ``record``'s path with array ``key`` replaced by ``value``."""
     assert tool(capsys, "verify", "--quiet", "--trajectory", "m.npz", _record_csv(work, record))[0] == 0
     with np.load(work / "m.npz") as f:
         arrays = {k: f[k] for k in f.files}
-    np.savez(work / "bad.npz", **{**arrays, "clearance_mode": np.array(5)})
+    np.savez(work / "bad.npz", **{**arrays, key: value})
+
+
+def test_a_bogus_mode_in_an_executed_motion_is_refused(capsys, work, record):
+    _executed_with(capsys, work, record, "clearance_mode", np.array(5))
     refused(capsys, "verify", "--executed", "bad.npz", "--quiet",
             message="bad.npz: clearance_mode 5 is not one of ccp, links")
 
@@ -274,10 +279,7 @@ def test_every_input_bound_is_in_docs_limits():
 
 # Found by the fuzz targets: a damaged file is bad input, not a bug.
 def test_an_executed_motion_with_text_for_a_number_is_refused(capsys, work, record):
-    assert tool(capsys, "verify", "--quiet", "--trajectory", "m.npz", _record_csv(work, record))[0] == 0
-    with np.load(work / "m.npz") as f:
-        arrays = {k: f[k] for k in f.files}
-    np.savez(work / "bad.npz", **{**arrays, "step_time": np.array("")})
+    _executed_with(capsys, work, record, "step_time", np.array(""))
     refused(capsys, "verify", "--executed", "bad.npz", "--quiet", message="bad.npz: 'step_time' must hold numbers")
 
 
