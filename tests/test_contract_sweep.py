@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 from conftest import TINY_SUITE
 
-from mjredund import report_cli, resultsdb, solvers, suites, sweep, sweep_cli
+from mjredund import cli_support, report_cli, resultsdb, solvers, suites, sweep, sweep_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
@@ -160,6 +160,27 @@ def test_two_signals_back_to_back_at_random_moments_are_one_line_and_130(suite_f
     assert not bad, bad
     for _, _, _, _, folder in tries:  # nothing half-written: no JSON of an interrupted run
         assert not (folder / "r.json").exists()
+
+
+def test_a_second_signal_does_not_cut_the_clean_up_short(capsys):
+    """In-process (a test calling main): the first signal interrupts, the next ones during the clean-up the
+    first started are counted, and the handlers are given back."""
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    cleaned = []
+
+    def body() -> int:
+        try:
+            signal.raise_signal(signal.SIGINT)
+            time.sleep(60)
+        finally:
+            signal.raise_signal(signal.SIGTERM)
+            signal.raise_signal(signal.SIGINT)
+            cleaned.append(True)
+        return 0
+
+    assert cli_support.run_main("tool.py", body) == 130
+    assert capsys.readouterr().err == "tool.py: interrupted\n" and cleaned == [True]
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])

@@ -178,13 +178,17 @@ class _Guard:
         self.run.say(self.run.interrupted_line, raw=True)
         os._exit(EXIT_INTERRUPTED)
 
+    def restore(self) -> None:
+        for s, handler in self.previous.items():
+            signal.signal(s, handler)
+        with contextlib.suppress(ValueError):
+            _GUARDS.remove(self)
+
     def release(self, code: int) -> int:
         """Library use: the previous handlers back, and a signal that came after the body passed on to them.
         The tool's own process: end it here, with ``code`` or, after a signal, 130 and the line."""
         if not self.owner:
-            for s, handler in self.previous.items():
-                signal.signal(s, handler)
-            _GUARDS.remove(self)
+            self.restore()
             if self.late_signal is not None:
                 signal.raise_signal(self.late_signal)
             return code
@@ -245,9 +249,15 @@ def run_main(prog: str, body: Callable[[], int], interrupted_note: str = "") -> 
     """
     run = _Run(prog, interrupted_note)
     own = threading.current_thread() is threading.main_thread() and not _GUARDS
-    guard = _Guard(run) if own else None
-    code = _contract(run, body, guard)
-    return code if guard is None else guard.release(code)
+    if not own:
+        return _contract(run, body, None)
+    guard = _Guard(run)
+    try:
+        code = _contract(run, body, guard)
+    except BaseException:  # MJREDUND_TRACEBACK=1 shows a bug: with the handlers as they were
+        guard.restore()
+        raise
+    return guard.release(code)
 
 
 # --- output paths -------------------------------------------------------------------------------

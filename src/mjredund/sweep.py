@@ -245,11 +245,10 @@ def _worker_main(conn, plugins: Sequence[str], folder: str) -> None:
 
     It was started with SIGINT blocked (:func:`_without_ctrl_c`), so that a Ctrl-C to the whole process
     group never reaches it, not even while it imports: the driver handles it and kills its workers.
-    SIGTERM stays the default, which ends it without a word. A driver gone (killed) is the end of the pipe.
+    SIGTERM keeps its default action, which ends it without a word. A driver gone (killed) is the end of
+    the pipe.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM})  # a script may block it for its driver
     _TASK_DIR.append(Path(tempfile.mkdtemp(dir=folder)))  # removed with the pool's folder by the driver
     import mjredund.results  # noqa: F401 — before "ready", so that no case's clock pays for imports
     import mjredund.solvers  # noqa: F401
