@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import re
 import stat
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -111,7 +112,8 @@ def _compile(parse, source: str, name: str, arrays: dict[str, int]) -> mujoco.Mj
     its errors as one-line ModelErrors, its warnings kept off MUJOCO_LOG.TXT."""
     from mjredund.cli_support import mujoco_warnings, one_line
 
-    with mujoco_warnings():
+    with mujoco_warnings() as collected, warnings.catch_warnings(record=True) as compiler:
+        warnings.simplefilter("always")  # the compiler's warnings come as Python warnings: kept, not printed
         try:
             spec = parse(source)
             _check_spec(spec, name, arrays)
@@ -120,6 +122,8 @@ def _compile(parse, source: str, name: str, arrays: dict[str, int]) -> mujoco.Mj
             raise
         except ValueError as exc:
             raise ModelError(f"cannot load model {name}: {one_line(exc) or 'unknown error'}") from None
+        finally:
+            collected.extend(one_line(w.message) for w in compiler)
 
 
 def _read_text(path: Path, name: str) -> str:
