@@ -315,9 +315,13 @@ _KEYS = {"time": 1, "qpos": 2, "qvel": 2, "ctrl": 2, "tool_pose": 2, "link_dista
          "interpolation": 0, "model_sha256": 0, "format": 0}
 
 
+_COLUMNS = {"tool_pose": 3}  # the other arrays of two dimensions have one column per joint
+
+
 def _check_executed_header(shape: tuple[int, ...], dtype: np.dtype, key: str, arm: Arm, path: Path) -> None:
     """One array of an executed motion, from its header: its dimensions, and its size within a rollout's
-    bounds (MAX_PHYSICS_STEPS + 1 samples of at most n columns; q_refs a path's), before it is read."""
+    bounds (MAX_PHYSICS_STEPS + 1 samples of n columns, 3 for the tool pose; q_refs a path's), before it is
+    read."""
     ndim = _KEYS[key]
     if len(shape) != ndim:
         raise MjRedundError(f"{path}: '{key}' must have {ndim} dimension(s), it has {len(shape)}")
@@ -329,9 +333,10 @@ def _check_executed_header(shape: tuple[int, ...], dtype: np.dtype, key: str, ar
         check_shape(shape, arm, f"{path}: q_refs", whole=False)
     elif ndim == 0:
         _check_text_item(shape, dtype, source)
-    elif shape[0] > simulate.MAX_PHYSICS_STEPS + 1 or (ndim == 2 and shape[1] > max(arm.n, 3)):
+    elif shape[0] > simulate.MAX_PHYSICS_STEPS + 1 or (ndim == 2 and shape[1] != _COLUMNS.get(key, arm.n)):
+        columns = f" of {_COLUMNS.get(key, arm.n)} columns" if ndim == 2 else ""
         raise MjRedundError(f"{source} has shape {shape}; an executed motion has at most "
-                            f"{simulate.MAX_PHYSICS_STEPS + 1} samples of at most {max(arm.n, 3)} columns")
+                            f"{simulate.MAX_PHYSICS_STEPS + 1} samples{columns}")
 
 
 def read_executed(path: str | Path, arm: Arm) -> simulate.Rollout:
