@@ -22,7 +22,8 @@ def _numba_cache_folder() -> None:
         return
     here = Path(__file__).parent
     digest = hashlib.sha256()
-    for source in sorted([here / "chain_kernels.py", here / "spatial_kernels.py", *(here / "solvers").glob("*.py")]):
+    for source in sorted([here / "chain_kernels.py", here / "spatial_kernels.py", here / "obstacle_kernels.py",
+                         *(here / "solvers").glob("*.py")]):
         digest.update(source.read_bytes())
     os.environ["NUMBA_CACHE_DIR"] = str(here / "__pycache__" / f"numba-{digest.hexdigest()[:16]}")
 
