@@ -278,11 +278,12 @@ def _npy(shape, descr: str, data: bytes | None = None) -> bytes:
     return f.getvalue()
 
 
-def _npz(members: dict[str, bytes]) -> bytes:
+def _npz(members: dict[str, bytes], bare: bool = False) -> bytes:
+    """An .npz of the .npy ``members``, their names with ".npy" as numpy writes them or (``bare``) without."""
     f = io.BytesIO()
     with zipfile.ZipFile(f, "w", zipfile.ZIP_DEFLATED) as z:
         for name, data in members.items():
-            z.writestr(f"{name}.npy", data)
+            z.writestr(name if bare else f"{name}.npy", data)
     return f.getvalue()
 
 
@@ -322,7 +323,7 @@ def hostile_paths(draw) -> tuple[str, bytes, list[str]]:
         shape, descr = draw(SHAPES), draw(DESCRS)
         data = _npy(q.shape, "<f8", q.astype("<f8").tobytes()) if shape == (11, 4) and descr == "<f8" else \
             _npy(shape, descr)
-        return (f"p.{kind}", data if kind == "npy" else _npz({"joint_references": data}), [])
+        return (f"p.{kind}", data if kind == "npy" else _npz({"joint_references": data}, draw(st.booleans())), [])
     if kind == "json":
         edited = dict(record)
         key = draw(st.sampled_from(["clearance_mode", "joint_references", "model_sha256", "nesting", "digits"]))

@@ -198,7 +198,8 @@ def _npy_header(f, source: str) -> tuple[tuple[int, ...], np.dtype]:
 
 
 def _npz_header(npz, key: str, source: str) -> tuple[tuple[int, ...], np.dtype]:
-    with npz.zip.open(f"{key}.npy") as member:
+    member_name = f"{key}.npy" if f"{key}.npy" in npz.zip.namelist() else key  # numpy reads both
+    with npz.zip.open(member_name) as member:
         return _npy_header(member, source)
 
 
