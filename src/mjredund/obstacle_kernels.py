@@ -384,11 +384,13 @@ def _capsule_t(x0, x1, x2, u0, u1, u2, half):
 
 @inlined
 def _box_candidate(t, x0, x1, x2, u0, u1, u2, s0, s1, s2, best_t, best):
-    """The better of (best_t, best) and candidate ``t`` clipped to [0, 1]; the earlier one among equals."""
-    # Without branches: which candidate wins is data-dependent, and 49 mispredicted jumps cost more than
-    # the 49 distances. A candidate that is not finite ties an end or gives nan, and loses either way (the
-    # reference drops it).
-    t = min(max(t, 0.0), 1.0)
+    """The better of (best_t, best) and candidate ``t``, skipped unless in [0, 1] (so when not finite); the
+    earlier one among equals."""
+    # The reference clips a candidate outside [0, 1] to an end, where it ties the end itself, which comes
+    # first and stays: skipping it changes nothing, and most candidates of a link that passes the box at a
+    # distance are outside (on average 7 of the 47 are inside on bench_obstacle_kernels' links).
+    if not 0.0 <= t <= 1.0:
+        return best_t, best
     d = _box_distance(x0 + t * u0, x1 + t * u1, x2 + t * u2, s0, s1, s2)
     better = d < best
     return (t if better else best_t), (d if better else best)
