@@ -195,7 +195,8 @@ _AXIS_CAPSULE = ob.Obstacle("capsule", np.zeros(3), np.eye(3), [0.05, 0.1, 0])
 _SEGMENT_CASES = {
     "along a capsule's axis, overlapping it": (_AXIS_CAPSULE, [0.2, 0, -0.05], [0.2, 0, 0.3], 0.01),
     "along a capsule's axis beyond its end": (_AXIS_CAPSULE, [0.03, 0.04, 0.5], [0.03, 0.04, 0.2], 0.01),
-    "a hair off a capsule's axis": (_AXIS_CAPSULE, [0.2, 0, -0.05], [0.2 + 1e-9, 0, 0.3], 0.01),
+    **{f"{tilt:g} off a capsule's axis": (_AXIS_CAPSULE, [0.2, 0, -0.05], [0.2 + tilt, 0, 0.3], 0.01)
+       for tilt in (1e-6, 1e-9, 1e-13)},
     "across a capsule's core": (_AXIS_CAPSULE, [-0.2, 0, 0.0], [0.2, 0, 0.0], 0.01),
     "parallel above a box face": (_BOX, [0.05, 0.5, 0.1], [0.15, 0.5, 0.2], 0.02),
     "inside a box along x": (_BOX, [-0.05, 0.35, 0.1], [0.2, 0.35, 0.1], 0.0),
@@ -208,6 +209,8 @@ _SEGMENT_CASES = {
                               [3, 1, 0.2], 0.05),
     "halfspace, parallel": (ob.Obstacle("halfspace", [0, 0, 0.1], np.eye(3), [0, 0, 0]), [0, 0, 0.3],
                             [3, 1, 0.3], 0.05),
+    "halfspace, from below it": (ob.Obstacle("halfspace", [0, 0, 0.1], np.eye(3), [0, 0, 0]), [0, 0, 0.0],
+                                 [3, 1, 0.4], 0.0),
 }
 
 
