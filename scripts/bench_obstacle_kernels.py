@@ -9,7 +9,8 @@ directions), ``--placements`` of them, the loops going round them in turn. The k
 compiled loop; MuJoCo from a compiled loop through its C library (each call writes the links' poses into
 ``geom_xpos``/``geom_xmat``, then makes the 18 calls with ``fromto``, the normals' witness points) and,
 as bench.py times it, from Python through its bindings. Each figure is the median over ``--repeats``
-loops after a warm-up loop, per 18 pairs. Prints the figures against the goal and asserts nothing.
+loops after a warm-up loop, per 18 pairs. The point kernel (distance, gradient and Hessian) is timed too, at
+the links' far ends. Prints the figures against the goal and asserts nothing.
 
     python scripts/bench_obstacle_kernels.py [--calls N] [--repeats N] [--placements N]
 """
@@ -61,6 +62,13 @@ def _kernel_loop(obstacles, segments, radii, out, calls):
     m = segments.shape[0]
     for k in range(calls):
         okern.capsule_distances_into(obstacles, segments[k % m], radii, out)
+
+
+@njit(cache=True)
+def _point_loop(obstacles, points, out, calls):
+    m = points.shape[0]
+    for k in range(calls):
+        okern.point_distances_into(obstacles, points[k % m], out)
 
 
 def _mujoco_loop(lib):
@@ -119,6 +127,10 @@ def bench_scene(names, segments, calls: int, repeats: int, mj_loop) -> dict:
     out = okern.capsule_distances(kernel_set, LINKS)
     figures = {"kernel": median_per_call(lambda: _kernel_loop(kernel_set, segments, radii, out, calls), calls,
                                          repeats)}
+    # The links' far ends as control points: what a second-order row needs, with no MuJoCo counterpart.
+    points = np.ascontiguousarray(segments[:, :, 1])
+    point_out = okern.point_distances(kernel_set, LINKS)
+    figures["points"] = median_per_call(lambda: _point_loop(kernel_set, points, point_out, calls), calls, repeats)
 
     link_ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"link{i}") for i in range(LINKS)])
     obstacle_ids = np.array([o.geom_id for o in obstacles])
@@ -182,15 +194,17 @@ def main(argv=None) -> int:
     for name, f in figures.items():
         rows.append([name, round(f["kernel"] * 1e9), round(f["mujoco_c"] * 1e9) if "mujoco_c" in f else "-",
                      round(f["mujoco_python"] * 1e9), f"{f['kernel'] / f[unit]:.3f}", verdict(f["kernel"] <= GOAL),
-                     f"{f['agreement']:.1e}"])
+                     f"{f['agreement']:.1e}", round(f["points"] * 1e9)])
     print(f"6 capsules × 3 obstacles with normals, per call [ns], median of {args.repeats} loops ({args.calls} "
           f"kernel calls, {max(1, args.calls // 10)} MuJoCo calls each, {args.placements} placements); load "
           f"average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print(text_table(["obstacles", "kernel", "MuJoCo C", "MuJoCo Python", "ratio", "≤ 2 µs", "max |Δd| [m]"], rows))
+    print(text_table(["obstacles", "kernel", "MuJoCo C", "MuJoCo Python", "ratio", "≤ 2 µs", "max |Δd| [m]",
+                      "6 points"], rows))
     print("MuJoCo: 18 mj_geomDistance calls with fromto, from a compiled loop through its C library (C, with "
           "the links' poses written in) and through the Python bindings (Python); the ratio is the kernel's over "
           f"MuJoCo {'C' if unit == 'mujoco_c' else 'Python (its C library was not found)'}; max |Δd|: kernel "
-          "against MuJoCo over the separated pairs of every placement.")
+          "against MuJoCo over the separated pairs of every placement; 6 points: point_distances_into at the links' "
+          "far ends, distance, gradient and Hessian, 18 pairs.")
     print(f"bench wall time {time.perf_counter() - t0:.1f} s (compiling the MuJoCo loop included)")
     return 0
 
