@@ -296,3 +296,19 @@ def test_a_database_whose_params_are_not_json_is_refused(capsys, work):
     refused(capsys, "report", "db.sqlite", "--out", "rep", "--quiet",
             message="db.sqlite: its runs cannot be read (malformed JSON)")
     assert not (work / "rep").exists()
+
+
+def test_a_method_name_of_300_characters_still_gets_its_sweep_figure(capsys, work):
+    import sqlite3
+
+    from report_db import make_db
+
+    make_db(work / "db.sqlite")
+    con = sqlite3.connect(work / "db.sqlite")
+    with con:
+        con.execute("UPDATE runs SET method = ? WHERE method = 'gpm-rpf'", ("é" * 300,))
+    con.close()
+    code, _, err = tool(capsys, "report", "db.sqlite", "--out", "rep", "--quiet")
+    assert code == 0, err
+    sweeps = [p.name for p in (work / "rep").glob("sweep-*.png")]
+    assert len(sweeps) == 1 and len(sweeps[0].encode()) <= 255, sweeps

@@ -7,6 +7,7 @@ aggregates. Definitions (what a success, a gap, a step time is) are in ``docs/re
 
 from __future__ import annotations
 
+import hashlib
 import html
 import math
 import sqlite3
@@ -405,8 +406,16 @@ def _value_text(v: Any) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
+_SLUG_MAX = 60  # characters of a slug: two of them name a sweep's figure file, within the 255 bytes of a name
+
+
 def _slug(text: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in text)
+    """``text`` as an HTML id and a part of a file name: ASCII letters and digits, ``_`` for the rest; a long
+    one cut, with a hash of the whole to keep it apart from others cut the same way."""
+    slug = "".join(c if c.isascii() and c.isalnum() else "_" for c in text)
+    if len(slug) > _SLUG_MAX:
+        slug = slug[: _SLUG_MAX - 9] + "_" + hashlib.sha256(text.encode(errors="replace")).hexdigest()[:8]
+    return slug
 
 
 def causes_table() -> Table:
