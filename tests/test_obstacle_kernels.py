@@ -266,3 +266,36 @@ def test_kernels_run_inside_compiled_code():
             want = [ob.segment_distance(o, a, b, 0.02)[0] for a, b in segments[k]]
             np.testing.assert_allclose(d[k, :, j], want, rtol=0, atol=TOL)
             np.testing.assert_allclose(hess[k, :, j], ob.point_distance(o, points[k])[2], rtol=0, atol=TOL)
+
+
+@njit(cache=True)
+def _many_calls(obstacles, segments, radii, caps, points, pts, calls):
+    for k in range(calls):
+        okern.capsule_distances_into(obstacles, segments[k % segments.shape[0]], radii, caps)
+        okern.point_distances_into(obstacles, points[k % points.shape[0]], pts)
+
+
+def test_kernels_allocate_nothing():
+    """NRT's allocation count over a compiled loop of kernel calls does not depend on how many calls it
+    makes: what it counts is the loop's own call from Python (its arguments' wrappers), none per call."""
+    from numba.core.runtime import _nrt_python, rtsys
+
+    rng = np.random.default_rng(25)
+    pairs = [_pairs(kind, models=1, seed=25)[1][0] for kind in KINDS]
+    s = okern.obstacle_set([pair.obstacle for pair in pairs])
+    segments = np.stack([_segments(pairs[k % 5], rng, 6)[0] for k in range(8)])
+    points = np.ascontiguousarray(segments[:, :, 1])
+    caps, pts = okern.capsule_distances(s, 6), okern.point_distances(s, 6)
+    radii = np.full(6, 0.02)
+    enabled = _nrt_python.memsys_stats_enabled()
+    _nrt_python.memsys_enable_stats()
+    try:
+        counts = []
+        for calls in (1, 1, 500):
+            before = rtsys.get_allocation_stats().alloc
+            _many_calls(s, segments, radii, caps, points, pts, calls)
+            counts.append(rtsys.get_allocation_stats().alloc - before)
+    finally:
+        if not enabled:
+            _nrt_python.memsys_disable_stats()
+    assert counts[1] == counts[2]
