@@ -1,5 +1,6 @@
 """The first thing a tool script does, before it imports mjredund: stdlib only, so that it is in place at once."""
 
+import itertools
 import os
 import signal
 
@@ -15,8 +16,11 @@ def interrupt_at_once(prog: str, module: str) -> None:
     if module != "__main__":
         return
     line = f"{prog}: interrupted\n".encode()
+    calls = itertools.count()  # a second signal's handler runs inside the first's: it must not write again
 
     def interrupted(signum, frame):
+        if next(calls):
+            return
         os.write(2, line)
         os._exit(130)
 

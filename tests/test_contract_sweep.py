@@ -28,16 +28,19 @@ from mjredund import cli_support, report_cli, resultsdb, solvers, suites, sweep,
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "src"), str(TESTS)])}
-HANG = 30.0  # [s] a process that has not ended by then is hung: only a hang detector, never a speed bound
+HANG = 120.0  # [s] a process that has not ended by then is hung (cold numba caches compile for ~20 s): only a
+# hang detector, never a speed bound
 NOTE = "the rows written so far are kept, the same command resumes"
 
 
 @pytest.fixture
 def hooks(monkeypatch):
     """``--plugin sweep_hooks`` in this process: its test-only methods registered afresh (whatever imported
-    it before), in a registry of their own that leaves with the test."""
-    monkeypatch.delitem(sys.modules, "sweep_hooks", raising=False)
+    it before), in a registry of their own that leaves with the test, and registered afresh after it too."""
     monkeypatch.setattr(solvers, "METHODS", dict(solvers.METHODS))
+    sys.modules.pop("sweep_hooks", None)
+    yield
+    sys.modules.pop("sweep_hooks", None)
 
 
 @pytest.fixture(scope="module")

@@ -129,6 +129,23 @@ class _Run:
 _GUARDS: list[_Guard] = []  # the run_main that holds the process's signals (nested ones leave them)
 
 
+# Code that a KeyboardInterrupt raised inside of would not reach its handler (Python only prints it from a
+# finaliser, a weakref or ctypes callback) or would leave half-done: the import machinery holds its lock,
+# numba and llvmlite compile through callbacks and finalisers, logging holds its handlers' locks.
+_FRAGILE_MODULES = ("importlib.", "llvmlite.", "numba.", "weakref", "_weakrefset", "logging")
+_RETRY = 0.02  # [s] until an interruption that met fragile code is tried again
+
+
+def _can_raise_in(frame) -> bool:
+    """Whether a KeyboardInterrupt raised where ``frame`` (and its callers) is reaches the program."""
+    while frame is not None:
+        if frame.f_code.co_name == "__del__" or frame.f_code is _collect.__code__ \
+                or frame.f_globals.get("__name__", "").startswith(_FRAGILE_MODULES):
+            return False
+        frame = frame.f_back
+    return True
+
+
 class _Guard:
     """SIGINT and SIGTERM while a tool runs: the handler only counts, and the first signal alone raises
     KeyboardInterrupt, so a second Ctrl-C can neither interrupt the clean-up the first started nor re-enter
@@ -136,43 +153,72 @@ class _Guard:
     signal lands inside it).
 
     The process is the tool's (``owner``) when its script put in place, before its imports, a handler with
-    the mark ``mjredund_tool`` (scripts/_signals.py): then the clean-up after a signal has ``_GRACE``
-    seconds, and the guard ends the process itself, so that a signal in its last moments is the one line
-    too (Python's own exit restores the default action first, and takes a noticeable time to unload MuJoCo
-    and numba: a signal there would kill the process without a word).
+    the mark ``mjredund_tool`` (scripts/_signals.py). Then the interruption waits while the program is in
+    fragile code (:func:`_can_raise_in`; tried again every ``_RETRY`` s, and again if something swallowed
+    it), the clean-up after it has ``_GRACE`` seconds in all, and the guard ends the process itself, so
+    that a signal in its last moments is the one line too (Python's own exit restores the default action
+    first, and takes a noticeable time to unload MuJoCo and numba: a signal there would kill the process
+    without a word).
     """
 
     def __init__(self, run: _Run):
         self.run = run
         self.hits = itertools.count()  # next() is one C call: two handlers cannot both see 0
         self.signalled = False
+        self.first = 0.0  # [s] monotonic, when the first signal came
+        self.raised = False  # the KeyboardInterrupt is on its way
         self.late = False  # the body is done: a signal now ends the process at once (owner) or is passed on
         self.late_signal: int | None = None
         self.owner = False
         self.previous: dict[int, Any] = {}
+        self.previous_hook = sys.unraisablehook
 
     def arm(self) -> None:
         self.owner = hasattr(signal.getsignal(signal.SIGINT), "mjredund_tool")
         _GUARDS.append(self)
         if self.owner:
-            signal.signal(signal.SIGALRM, self.on_deadline)
+            signal.signal(signal.SIGALRM, self.on_alarm)
+            sys.unraisablehook = self.on_unraisable
         for s in _SIGNALS:
             self.previous[s] = signal.signal(s, self.on_signal)
 
     def on_signal(self, signum: int, frame) -> None:
         if next(self.hits):
             return
-        self.signalled = True
+        self.signalled, self.first = True, time.monotonic()
         if self.late:
             if self.owner:
-                self.on_deadline(signum, frame)
+                self.end_now()
             self.late_signal = signum
             return
+        self.interrupt(frame)
+
+    def interrupt(self, frame) -> None:
+        """Raise KeyboardInterrupt in the main thread, unless (owner) it is in fragile code: then later."""
         if self.owner:
-            signal.setitimer(signal.ITIMER_REAL, _GRACE)
+            left = self.first + _GRACE - time.monotonic()
+            if left <= 0:
+                self.end_now()
+            if not _can_raise_in(frame):
+                signal.setitimer(signal.ITIMER_REAL, max(1e-3, min(_RETRY, left)))  # 0 would disarm it
+                return
+            signal.setitimer(signal.ITIMER_REAL, max(1e-3, left))
+        self.raised = True
         raise KeyboardInterrupt
 
-    def on_deadline(self, signum: int, frame) -> None:
+    def on_alarm(self, signum: int, frame) -> None:
+        if self.raised:  # the clean-up ran out of its time
+            self.end_now()
+        self.interrupt(frame)
+
+    def on_unraisable(self, unraisable) -> None:
+        if self.signalled and isinstance(unraisable.exc_value, KeyboardInterrupt):
+            self.raised = False  # a finaliser or callback swallowed it: raise it again shortly
+            signal.setitimer(signal.ITIMER_REAL, _RETRY)
+            return
+        self.previous_hook(unraisable)
+
+    def end_now(self) -> NoReturn:
         with contextlib.suppress(Exception):  # the main thread may be writing to it: then its text is lost
             sys.stdout.flush()
         self.run.say(self.run.interrupted_line, raw=True)
@@ -181,6 +227,8 @@ class _Guard:
     def restore(self) -> None:
         for s, handler in self.previous.items():
             signal.signal(s, handler)
+        if sys.unraisablehook == self.on_unraisable:
+            sys.unraisablehook = self.previous_hook
         with contextlib.suppress(ValueError):
             _GUARDS.remove(self)
 

@@ -243,12 +243,13 @@ class InlinePool:
 def _worker_main(conn, plugins: Sequence[str], folder: str) -> None:
     """A local worker: jobs in, rows out, over one pipe, until told to stop (None) or the pipe closes.
 
-    It was started with SIGINT blocked (:func:`_without_ctrl_c`), so that a Ctrl-C to the whole process
-    group never reaches it, not even while it imports: the driver handles it and kills its workers.
-    SIGTERM keeps its default action, which ends it without a word. A driver gone (killed) is the end of
+    It was started with the driver's signals blocked (:func:`_signals_held`), so that a Ctrl-C to the whole
+    process group never reaches it, not even while it imports: the driver handles it and kills its workers.
+    SIGTERM has its default action back, which ends it without a word. A driver gone (killed) is the end of
     the pipe.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM, signal.SIGALRM})
     _TASK_DIR.append(Path(tempfile.mkdtemp(dir=folder)))  # removed with the pool's folder by the driver
     import mjredund.results  # noqa: F401 — before "ready", so that no case's clock pays for imports
     import mjredund.solvers  # noqa: F401
@@ -267,10 +268,11 @@ def _worker_main(conn, plugins: Sequence[str], folder: str) -> None:
 
 
 @contextlib.contextmanager
-def _without_ctrl_c() -> Iterator[None]:
-    """SIGINT blocked in this thread: a process started meanwhile inherits the block (through exec), and a
-    Ctrl-C that comes meanwhile waits for the end of the block."""
-    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+def _signals_held() -> Iterator[None]:
+    """The signals whose handlers may interrupt the driver (mjredund.cli_support) blocked in this thread: a
+    process started meanwhile inherits the block (through exec), and is started whole (cut short, it would
+    find no instructions in its pipe and print a traceback); a signal meanwhile waits for the end."""
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM, signal.SIGALRM})
     try:
         yield
     finally:
@@ -284,7 +286,7 @@ class _Worker:
         self.conn, child = ctx.Pipe()
         self.process = ctx.Process(target=_worker_main, args=(child, tuple(plugins), folder), daemon=True)
         resource_tracker.ensure_running()  # when it starts, it unblocks SIGINT: not inside the block below
-        with _without_ctrl_c():
+        with _signals_held():
             self.process.start()
         child.close()
         self.ready = False
