@@ -7,7 +7,8 @@ import pytest
 
 from mjredund import chain_kernels as ck
 from mjredund import clearance, kinematics
-from mjredund.task import TOOL_CLEARANCE, Problem, within_tolerance
+from mjredund.requirements import TOOL_CLEARANCE
+from mjredund.task import Problem, within_tolerance
 
 ARMS = ["arm", "arm5"]
 MODES = ["ccp", "links"]

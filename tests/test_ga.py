@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from mjredund import chain_kernels as ck
-from mjredund import clearance, task
+from mjredund import clearance
 from mjredund.errors import ParameterError
+from mjredund.requirements import TOOL_CLEARANCE
 from mjredund.solvers import ga
 from mjredund.solvers import ga_operators as ops
 from mjredund.task import Problem, within_tolerance
@@ -104,7 +105,7 @@ def test_every_generation_keeps_bounds_and_elites(arm, repair):
         assert key1 <= key0
         # The scores are those of the individuals.
         f, g = ck.population_scores(chain, cur.x, arm.home, problem.references[1], problem.tolerance, problem.d0,
-                                    task.TOOL_CLEARANCE)
+                                    TOOL_CLEARANCE)
         np.testing.assert_array_equal(f, cur.fitness)
         np.testing.assert_array_equal(g, cur.g)
     assert np.all(gens[0].x >= lo) and np.all(gens[0].x <= hi)
@@ -145,7 +146,7 @@ def test_seed_task(arm, runs, mode):
     assert np.all(within_tolerance(err, problem.tolerance))
     assert np.all(np.abs(np.diff(res.q, axis=0)) <= ga.GAParams().box(arm.n) + 1e-12)
     links = probe["links"][1:]
-    assert links[:, -1].min() >= task.TOOL_CLEARANCE  # the tool at most 0.5 mm in
+    assert links[:, -1].min() >= TOOL_CLEARANCE  # the tool at most 0.5 mm in
     if mode == "ccp":
         assert np.abs(np.diff(res.q, axis=0)).sum() <= 13.49  # the paper's GA
         assert probe["ccp"][1:].min() >= problem.d0

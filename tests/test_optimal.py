@@ -10,12 +10,13 @@ import pytest
 from conftest import SEED_XML
 
 from mjredund import chain_kernels as ck
-from mjredund import clearance, kinematics, selfmotion, simulate, solvers, task, verify
+from mjredund import clearance, kinematics, selfmotion, simulate, solvers, verify
 from mjredund.clearance import MujocoProbe
 from mjredund.errors import MjRedundError
 from mjredund.model import load_arm_from_string
+from mjredund.requirements import LINK_TOUCH_MARGIN, TOOL_CLEARANCE
 from mjredund.solvers import optimal
-from mjredund.task import MAX_JOINT_STEP, TOOL_CLEARANCE, Problem, pose_error, total_joint_displacement, wrap_angle
+from mjredund.task import MAX_JOINT_STEP, Problem, pose_error, total_joint_displacement, wrap_angle
 
 MODES = ("ccp", "links")
 
@@ -33,7 +34,7 @@ def _expected_margin(problem: Problem, q: np.ndarray) -> np.ndarray:
     if problem.clearance == "links":
         return links - problem.d0
     ccp = clearance.ccp_distances(problem.arm, q).min(axis=-1)
-    return np.minimum(ccp - problem.d0, links - task.LINK_TOUCH_MARGIN)
+    return np.minimum(ccp - problem.d0, links - LINK_TOUCH_MARGIN)
 
 
 # --- the self-motion manifold and the compiled closed forms --------------------------------------
@@ -326,7 +327,7 @@ def test_the_generated_optimum_executes_without_touching(generated):
     rollout = simulate.rollout(problem.arm, plan.q)
     check = verify.verify_rollout(problem.arm, rollout, "ccp", problem.references)
     assert check.ok, check.message
-    assert 0 < check.min_link_clearance < task.LINK_TOUCH_MARGIN
+    assert 0 < check.min_link_clearance < LINK_TOUCH_MARGIN
 
 
 # --- joint ranges ------------------------------------------------------------------------------------

@@ -8,12 +8,16 @@ import numpy as np
 import pytest
 from conftest import contour_arc_path
 
-from mjredund import clearance, task
+from mjredund import clearance, results, task
 from mjredund.errors import ParameterError
+from mjredund.requirements import REQUIREMENTS
 from mjredund.simulate import rollout
 from mjredund.solvers import METHODS
-from mjredund.task import EXECUTED_LINKS_CLEARANCE, Problem
+from mjredund.task import Problem
 from mjredund.verify import verify_rollout
+
+# What links mode's links keep over the executed motion with its default d0 [m].
+EXECUTED_LINKS_CLEARANCE = REQUIREMENTS["links"].executed_link_need(REQUIREMENTS["links"].d0).value
 
 
 def straight_arm(arm, offsets):
@@ -81,6 +85,20 @@ def test_links_mode_needs_its_margin_where_ccp_mode_passes(arm):
     assert 0 < v.min_link_clearance < EXECUTED_LINKS_CLEARANCE
     assert v.message.startswith(f"link {v.min_link_clearance_link} clearance ")
     assert "t = 0.000 s (step 0)" in v.message and "required ≥ 9.5 mm (links mode)" in v.message
+
+
+def test_the_executed_limit_follows_the_tasks_d0(arm):
+    # Held still 12.5° beside the obstacle, 8.3 mm clear: d0 − 0.5 mm just below that passes, just above fails.
+    ro = rollout(arm, straight_arm(arm, np.radians([12.5, 12.5, 12.5])))
+    low = verify_rollout(arm, ro, "links").min_link_clearance
+    for d0, ok in ((low + 0.4e-3, True), (low + 0.6e-3, False)):
+        assert verify_rollout(arm, ro, "links", d0=d0).ok is ok
+        record = {"success": True}  # the record's verdict through the Problem's d0
+        results.attach_verification(Problem(arm, "links", d0=d0), record, ro)
+        assert record["success"] is ok and record["sim"]["ok"] is ok
+    assert record["message"].endswith(f"required ≥ {(low + 0.1e-3) * 1e3:g} mm (links mode)")
+    # ccp mode's links only must not touch, whatever d0.
+    assert verify_rollout(arm, ro, "ccp", d0=0.05).ok
 
 
 def test_tracking_loss_is_named_with_time_and_step(arm, good):

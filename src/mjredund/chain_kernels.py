@@ -25,14 +25,13 @@ compiled = njit(cache=True, error_model="numpy")
 
 
 class Chain(NamedTuple):
-    """An arm and a clearance mode as the kernels read them (SI units).
+    """An arm and a clearance requirement's guard as the kernels read them (SI units).
 
     Guard j is a point on link ``guard_links[j]``: at ``guard_offsets[j]`` from its joint when
-    ``fixed_guards`` (the CCPs, ccp mode), else the point of the capsule axis closest to the
-    obstacle centre, clipped to ``[cap_start[j], cap_end[j]]`` (links 1..n−1, links mode). Its
-    guarded distance is its distance to the centre less ``guard_radius[j]`` (the obstacle radius,
-    plus the capsule's in links mode). The tool capsule (the last link) is kept apart: the tool
-    rides on the contour and has its own requirement.
+    ``fixed_guards`` (the CCPs), else the point of the capsule axis closest to the obstacle centre,
+    clipped to ``[cap_start[j], cap_end[j]]`` (the capsules of links 1..n−1). Its guarded distance is
+    its distance to the centre less ``guard_radius[j]`` (the obstacle radius, plus the capsule's). The
+    tool capsule (the last link) is kept apart: the tool rides on the contour and has its own requirement.
     """
 
     lengths: np.ndarray  # (n,) [m]
@@ -47,26 +46,20 @@ class Chain(NamedTuple):
     tool_start: float  # [m] tool capsule segment along the last link
     tool_end: float  # [m]
     tool_radius: float  # [m] tool capsule radius + obstacle radius
+    tool_min: float  # [m] least surface distance the tool capsule keeps (negative: into the obstacle)
 
 
 def chain_of(problem) -> Chain:
-    """The :class:`Chain` of ``problem``'s arm in its clearance mode."""
+    """The :class:`Chain` of ``problem``'s arm under its clearance requirement."""
     arm = problem.arm
     n = arm.n
-    if problem.clearance == "ccp":
-        links = np.asarray(arm.ccp_links, np.int64)
-        offsets = np.asarray(arm.ccp_offsets, float)
-        radius = np.full(len(links), float(arm.obstacle_radius))
-    else:
-        links = np.arange(n - 1, dtype=np.int64)
-        offsets = np.zeros(n - 1)
-        radius = arm.obstacle_radius + np.asarray(arm.capsule_radius, float)[links]
+    links, offsets, fixed, radius = problem.requirement.guard.kernel_guards(arm)
     return Chain(np.ascontiguousarray(arm.lengths, float),
                  np.array([arm.base[0], arm.base[1], arm.base_yaw], float),
-                 np.array(arm.obstacle_centre, float), links, offsets, problem.clearance == "ccp", radius,
+                 np.array(arm.obstacle_centre, float), links, offsets, fixed, radius,
                  np.asarray(arm.capsule_start, float)[links], np.asarray(arm.capsule_end, float)[links],
                  float(arm.capsule_start[n - 1]), float(arm.capsule_end[n - 1]),
-                 float(arm.capsule_radius[n - 1] + arm.obstacle_radius))
+                 float(arm.capsule_radius[n - 1] + arm.obstacle_radius), float(problem.requirement.tool_allowance))
 
 
 class Work(NamedTuple):

@@ -19,6 +19,7 @@ from mjredund.clearance import MujocoProbe
 from mjredund.errors import MjRedundError
 from mjredund.files import write_atomically
 from mjredund.model import Arm
+from mjredund.requirements import Requirement
 from mjredund.task import Problem
 
 SEQUENCE_SIZE = (800, 600)  # [px] of plot_arm_sequence
@@ -67,11 +68,12 @@ def plot_arm_sequence(arm: Arm, q_refs: np.ndarray, path: str | Path, *, title: 
 
 
 def plot_comparison(arm: Arm, q_refs_by_method: Mapping[str, np.ndarray], path: str | Path, *,
-                    clearance_mode: str, size: tuple[int, int] = COMPARISON_SIZE) -> Path:
+                    clearance_mode: str | Requirement, size: tuple[int, int] = COMPARISON_SIZE) -> Path:
     """Joint angles, per-step joint displacement and clearance against k for every method.
 
-    The clearance is the guarded distance of ``clearance_mode`` ("ccp": the CCPs' d_p; "links": the
-    surface distance of links 1..n-1), as MuJoCo measures it, with the required d0 dashed.
+    The clearance is the guarded distance of ``clearance_mode`` (a mode's name or its Requirement;
+    "ccp": the CCPs' d_p; "links": the surface distance of links 1..n-1), as MuJoCo measures it, with
+    the required d0 dashed.
     """
     if not q_refs_by_method:
         raise MjRedundError("plot_comparison needs at least one method")
@@ -96,7 +98,7 @@ def plot_comparison(arm: Arm, q_refs_by_method: Mapping[str, np.ndarray], path: 
         steps = np.sum(np.abs(np.diff(q, axis=0)), axis=1)
         step_ax.plot(k[1:], steps, color=colour, lw=1.3, label=f"{name} (Σ {steps.sum():.2f} rad)")
         ev = probe.evaluate(q)
-        guarded = ev["ccp"] if problem.clearance == "ccp" else ev["links"][:, :-1]
+        guarded = problem.requirement.guard.measured(ev)
         clear_ax.plot(k, guarded.min(axis=1) * 1e3, color=colour, lw=1.3,
                       label=f"{name} (min {guarded.min() * 1e3:.1f} mm)")
     for i, ax in enumerate(angle_axes):
@@ -108,7 +110,7 @@ def plot_comparison(arm: Arm, q_refs_by_method: Mapping[str, np.ndarray], path: 
                 title="joint displacement per step")
     step_ax.grid(alpha=0.3)
     step_ax.legend(fontsize=8)
-    what = "CCP clearance d_p" if problem.clearance == "ccp" else f"link clearance (links 1–{n - 1})"
+    what = problem.requirement.guard.title(n)
     clear_ax.axhline(problem.d0 * 1e3, color="0.3", ls="--", lw=1, label=f"d0 = {problem.d0 * 1e3:g} mm")
     clear_ax.set(xlabel="reference step k", ylabel="minimum distance [mm]",
                  title=f"{what}, by MuJoCo")

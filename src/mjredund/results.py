@@ -101,7 +101,8 @@ def attach_verification(problem: Problem, record: dict[str, Any], rollout) -> No
     from mjredund import simulate as sim
     from mjredund import verify
 
-    ver = verify.verify_rollout(problem.arm, rollout, problem.clearance, problem.references[: len(rollout.q_refs)])
+    ver = verify.verify_rollout(problem.arm, rollout, problem.requirement, problem.references[: len(rollout.q_refs)],
+                                d0=problem.d0)
     record["step_time"] = rollout.step_time
     record["interpolation"] = sim.INTERPOLATION
     record["sim"] = ver.to_sim_dict()

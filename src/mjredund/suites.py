@@ -21,12 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from mjredund import clearance, kinematics, selfmotion
+from mjredund import kinematics, selfmotion
 from mjredund.cli_support import one_line
 from mjredund.errors import MjRedundError, ModelError
 from mjredund.files import read_text
 from mjredund.model import MAX_CONTOUR_STEPS, Arm, load_arm, load_arm_from_string
-from mjredund.task import DEFAULT_D0, pose_error, references, wrap_angle
+from mjredund.requirements import REQUIREMENTS
+from mjredund.task import pose_error, references, wrap_angle
 
 LINK_RADIUS = 0.005  # [m] capsule radius of every link (models/README.md)
 OBSTACLE_HALF_HEIGHT = 0.1  # [m]
@@ -318,10 +319,8 @@ def geometry(d: Draw, name: str = "candidate") -> Arm:
 
 
 def _spare(arm: Arm, q: np.ndarray) -> np.ndarray:
-    """Clearance beyond both modes' d0 [m], the lesser of CCPs and links 1 … n−1, ``(...)``."""
-    ccp = clearance.ccp_distances(arm, q).min(axis=-1) - DEFAULT_D0["ccp"]
-    links = clearance.link_distances(arm, q)[..., :-1].min(axis=-1) - DEFAULT_D0["links"]
-    return np.minimum(ccp, links)
+    """Clearance beyond every mode's requirement at its d0 [m], the least of their margins, ``(...)``."""
+    return np.minimum.reduce([r.margin(arm, q, r.d0) for r in REQUIREMENTS.values()])
 
 
 def choose_home(arm: Arm, margin: float, rng: np.random.Generator, rule: str = "random") -> np.ndarray | None:

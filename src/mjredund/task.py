@@ -1,15 +1,17 @@
 """The task contract: the contour references (eq. 25), ε_d, the clearance modes, and the one check of a path.
 
-Every threshold of the task is defined here once; the solvers' walk, the result record and the
-verifier all call :meth:`Problem.first_violation`, so a requirement has one wording wherever it fails.
+Every threshold of the task is defined here once, those of clearance in :mod:`mjredund.requirements`;
+the solvers' walk, the result record and the verifier all call :meth:`Problem.first_violation`, so a
+requirement has one wording wherever it fails.
 The requirement of a reference path (docs/task.md):
 
 - it starts at the model's home pose and has one configuration per reference, k = 0 … K;
 - every reference k ≥ 1 is within ε_d of x_d(k) (eq. 25);
 - no joint moves more than MAX_JOINT_STEP between consecutive references, nor leaves its range;
-- ``ccp`` mode (the paper): every CCP keeps ``d0`` (15 mm) from the obstacle surface and links
-  1 … n−1 never touch it; ``links`` mode: links 1 … n−1 keep ``d0`` (10 mm) surface to surface;
-- the tool (link n) rides on the contour by design and may dip at most ``-TOOL_CLEARANCE`` into it.
+- the clearance mode's :class:`~mjredund.requirements.Requirement` holds: ``ccp`` mode (the paper),
+  every CCP keeps ``d0`` (15 mm) from the obstacle surface and links 1 … n−1 never touch it; ``links``
+  mode, links 1 … n−1 keep ``d0`` (10 mm) surface to surface; in both the tool (link n) rides on the
+  contour by design and may dip at most 0.5 mm into it.
 """
 
 from __future__ import annotations
@@ -19,31 +21,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mjredund import clearance, kinematics
+from mjredund import kinematics
 from mjredund.errors import ParameterError
 from mjredund.model import Arm
+from mjredund.requirements import REQUIREMENTS, Requirement, resolve
 
 # ε_d: |x − x_d|, |y − y_d| [m] and |φ − φ_d| [rad] at every step k ≥ 1 (the paper's §5).
 TOLERANCE = np.array([1e-3, 1e-3, math.radians(0.1)])
-# ccp: avoidance acts on the configuration control points (the paper); links: on the whole link geometry.
-CLEARANCE_MODES = ("ccp", "links")
-# The clearance each mode guards [m]: the paper's d0 from a CCP to the obstacle surface; 10 mm link
-# surface to obstacle surface (the paper's 15 mm from the link axis, less the 5 mm capsule radius).
-DEFAULT_D0 = {"ccp": 0.015, "links": 0.010}
+# The modes' names, the paper's first; each is one Requirement (requirements.py).
+CLEARANCE_MODES = tuple(REQUIREMENTS)
+DEFAULT_D0 = {name: r.d0 for name, r in REQUIREMENTS.items()}
 # Largest joint move between consecutive references: a reference path is a motion, not a list of poses.
 MAX_JOINT_STEP = math.radians(10.0)
-# The tool rides on the contour; its capsule may dip this far into the obstacle [m].
-TOOL_CLEARANCE = -0.5e-3
-# A plan that rides on "not touching" (ccp mode) keeps its links this far off the obstacle [m]: the
-# executed motion runs between the references, where the interpolated joint path sags towards the
-# obstacle by ~10 µm over a 3° contour step, and the servos track to ~2 µm. The optimum plans with it.
-LINK_TOUCH_MARGIN = 5e-5
-# mj_geomDistance and the closed form agree to ~1e-11 [m]: a path that keeps exactly d0 passes.
-CLEARANCE_SLACK = 1e-9
 
-# The executed motion (verify.py): links mode keeps this everywhere [m], 0.5 mm less than d0 at the
-# references for interpolation and tracking between them; the tool follows its reference path within these.
-EXECUTED_LINKS_CLEARANCE = 9.5e-3
+# The executed motion (verify.py): the tool follows its reference path within these.
 PATH_POSITION_TOL = 1e-3  # [m]
 PATH_ORIENTATION_TOL = math.radians(0.2)  # [rad]
 
@@ -95,25 +86,31 @@ class Violation:
 
 @dataclass(frozen=True, eq=False)
 class Problem:
-    """One contour task on one arm in one clearance mode.
+    """One contour task on one arm under one clearance requirement.
 
-    ``d0`` [m]: the clearance the mode guards (CCP to obstacle surface in ccp mode, link surface to
-    obstacle surface in links mode); None means DEFAULT_D0 of the mode. ``references`` ``(K + 1, 3)``:
-    default eq. 25 from the model. ``tolerance``: ε_d ``(3,)`` [m, m, rad].
+    ``clearance``: a mode's name (CLEARANCE_MODES) or a :class:`~mjredund.requirements.Requirement`;
+    afterwards it is the name, and ``requirement`` the object. ``d0`` [m]: the clearance the
+    requirement's guard keeps (CCP to obstacle surface in ccp mode, link surface to obstacle surface in
+    links mode); None means the requirement's own. ``references`` ``(K + 1, 3)``: default eq. 25 from
+    the model. ``tolerance``: ε_d ``(3,)`` [m, m, rad].
     """
 
     arm: Arm
-    clearance: str = "ccp"
+    clearance: str | Requirement = "ccp"
     d0: float | None = None
     references: np.ndarray = field(default=None)
     tolerance: np.ndarray = field(default_factory=lambda: TOLERANCE.copy())
+    requirement: Requirement = field(init=False)
 
     def __post_init__(self):
-        if self.clearance not in CLEARANCE_MODES:
+        requirement = resolve(self.clearance)
+        if requirement is None:
             raise ParameterError(f"clearance mode must be one of {', '.join(CLEARANCE_MODES)}, "
                                  f"not '{self.clearance}'")
+        object.__setattr__(self, "requirement", requirement)
+        object.__setattr__(self, "clearance", requirement.name)
         if self.d0 is None:
-            object.__setattr__(self, "d0", DEFAULT_D0[self.clearance])
+            object.__setattr__(self, "d0", requirement.d0)
         elif not (isinstance(self.d0, int | float) and not isinstance(self.d0, bool)
                   and math.isfinite(self.d0) and self.d0 > 0):
             raise ParameterError(f"`d0` must be a positive length [m], it is {self.d0!r}")
@@ -126,25 +123,16 @@ class Problem:
 
     def distances(self, q: np.ndarray) -> np.ndarray:
         """The guarded distances ``(..., g)`` [m]: CCPs (ccp mode) or links 1..n−1 (links mode)."""
-        if self.clearance == "ccp":
-            return clearance.ccp_distances(self.arm, q)
-        return clearance.link_distances(self.arm, q)[..., :-1]
+        return self.requirement.guard.distances(self.arm, q)
 
     def distance_gradient(self, q: np.ndarray) -> np.ndarray:
         """∂distances/∂q, ``(..., g, n)``."""
-        if self.clearance == "ccp":
-            return clearance.ccp_distance_gradient(self.arm, q)
-        return clearance.link_distance_gradient(self.arm, q)[..., :-1, :]
+        return self.requirement.guard.gradient(self.arm, q)
 
     def clearance_margin(self, q: np.ndarray) -> np.ndarray:
-        """How far configurations ``q (..., n)`` are inside the mode's clearance requirement [m]
-        (≥ 0: met), ``(...)``; the tool is not included (its clearance depends on the pose alone)."""
-        links = clearance.link_distances(self.arm, q)[..., :-1]
-        if self.clearance == "links":
-            return links.min(axis=-1) - self.d0
-        # ccp: CCPs ≥ d0 and links not touching; a touching link (≤ 0) counts as far out as it is in.
-        ccp = clearance.ccp_distances(self.arm, q).min(axis=-1) - self.d0
-        return np.minimum(ccp, links.min(axis=-1))
+        """How far configurations ``q (..., n)`` are inside the clearance requirement [m] (≥ 0: met),
+        ``(...)``; the tool is not included (its clearance depends on the pose alone)."""
+        return self.requirement.margin(self.arm, q, self.d0)
 
     def pose_error(self, q: np.ndarray, k: int) -> np.ndarray:
         """Tool pose error at configuration(s) ``q`` against reference ``k``, ``(..., 3)``."""
@@ -197,33 +185,5 @@ class Problem:
                           f"({q[i, j]:.4g} rad)")]
 
     def _clearance_violation(self, q: np.ndarray, ks: np.ndarray) -> list[Violation]:
-        arm = self.arm
-        d = clearance.link_distances(arm, q)
-        links, tool = d[:, :-1], d[:, -1]
-        found = []
-        if self.clearance == "ccp":
-            ccp = clearance.ccp_distances(arm, q)
-            bad_ccp = ccp < self.d0 - CLEARANCE_SLACK
-            bad_link = links <= 0.0
-        else:
-            ccp = None
-            bad_ccp = np.zeros((len(q), 0), dtype=bool)
-            bad_link = links < self.d0 - CLEARANCE_SLACK
-        for bad, what in ((bad_ccp, "ccp"), (bad_link, "link")):
-            if bad.any():
-                i, j = (int(v) for v in np.argwhere(bad)[0])
-                if what == "ccp":
-                    text = (f"step {ks[i]}: CCP {j + 1} is {ccp[i, j] * 1e3:.2f} mm from the obstacle, "
-                            f"needs ≥ {self.d0 * 1e3:g} mm")
-                elif self.clearance == "ccp":
-                    text = f"step {ks[i]}: link {j + 1} touches the obstacle ({links[i, j] * 1e3:.2f} mm)"
-                else:
-                    text = (f"step {ks[i]}: link {j + 1} is {links[i, j] * 1e3:.2f} mm from the obstacle, "
-                            f"needs ≥ {self.d0 * 1e3:g} mm")
-                found.append(Violation(int(ks[i]), "clearance", text))
-        if (tool < TOOL_CLEARANCE).any():
-            i = int(np.argmax(tool < TOOL_CLEARANCE))
-            found.append(Violation(int(ks[i]), "tool",
-                                   f"step {ks[i]}: the tool is {-tool[i] * 1e3:.2f} mm inside the obstacle "
-                                   f"(at most {-TOOL_CLEARANCE * 1e3:g} mm)"))
-        return found
+        return [Violation(int(ks[f.row]), f.kind, f"step {ks[f.row]}: {f.text}")
+                for f in self.requirement.failures(self.arm, q, self.d0)]

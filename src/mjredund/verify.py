@@ -12,11 +12,11 @@ what MuJoCo recorded at every physics step. Definitions:
 - Tracking against the reference path: executed tool pose against the forward kinematics of the
   interpolated joint reference (simulate.py's module docstring), at every physics step.
 
-Requirement (``ok``): ccp mode, links 1..n−1 never touch (distance > 0 and no contact); links mode,
-≥ 9.5 mm everywhere (10 mm at the samples, 0.5 mm for interpolation and tracking between them) and no
-contact; in both, tracking against the reference path within 1 mm and 0.2°. The error against x_d is
-reported, not required: whether the references meet ε_d is the solver's requirement, checked where
-they are made.
+Requirement (``ok``), the clearance requirement's ``executed_link_need``: ccp mode, links 1..n−1 never
+touch (distance > 0 and no contact); links mode, ≥ d0 − 0.5 mm everywhere (d0 at the samples, 0.5 mm for
+interpolation and tracking between them: 9.5 mm with the default d0) and no contact; in both, tracking
+against the reference path within 1 mm and 0.2°. The error against x_d is reported, not required:
+whether the references meet ε_d is the solver's requirement, checked where they are made.
 """
 
 from __future__ import annotations
@@ -27,10 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mjredund import kinematics, simulate, task
+from mjredund import kinematics, requirements, simulate, task
 from mjredund.errors import ParameterError
 from mjredund.model import Arm
-from mjredund.task import CLEARANCE_MODES, EXECUTED_LINKS_CLEARANCE, PATH_ORIENTATION_TOL, PATH_POSITION_TOL
+from mjredund.requirements import Requirement
+from mjredund.task import PATH_ORIENTATION_TOL, PATH_POSITION_TOL
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,16 +101,20 @@ def _pose_errors(pose: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndar
     return np.linalg.norm(err[..., :2], axis=-1), np.abs(err[..., 2])
 
 
-def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str,
-                   references: np.ndarray | None = None) -> Verification:
-    """Grade ``rollout`` against the requirement of ``clearance_mode`` ("ccp" or "links").
+def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str | Requirement,
+                   references: np.ndarray | None = None, d0: float | None = None) -> Verification:
+    """Grade ``rollout`` against the requirement of ``clearance_mode`` ("ccp", "links" or a Requirement).
 
     ``references``: the task poses x_d ``(K + 1, 3)`` for the tracking errors at the samples; default the
-    poses of ``rollout.q_refs``. Raises ParameterError for an unknown mode or mismatched shapes.
+    poses of ``rollout.q_refs``. ``d0`` [m]: the task's, which the executed-motion limit follows; None
+    means the requirement's own. Raises ParameterError for an unknown mode or mismatched shapes.
     """
     start = time.perf_counter()
-    if clearance_mode not in CLEARANCE_MODES:
-        raise ParameterError(f"clearance_mode must be 'ccp' or 'links', got {clearance_mode!r}")
+    requirement = requirements.resolve(clearance_mode)
+    if requirement is None:
+        raise ParameterError(f"clearance_mode must be {' or '.join(map(repr, requirements.REQUIREMENTS))}, "
+                             f"got {clearance_mode!r}")
+    need = requirement.executed_link_need(requirement.d0 if d0 is None else d0)
     n = arm.n
     if rollout.qpos.shape[1] != n or rollout.q_refs.shape[1] != n:
         raise ParameterError(f"rollout is for {rollout.qpos.shape[1]} joints, the model has {n}")
@@ -132,7 +137,7 @@ def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str,
     path = kinematics.tool_pose(arm, rollout.q_target)
     path_pos, path_ang = _pose_errors(rollout.tool_pose, path)
 
-    failure = _first_failure(rollout, clearance_mode, links, link_contacts, path_pos, path_ang)
+    failure = _first_failure(rollout, requirement, need, links, link_contacts, path_pos, path_ang)
     ok = failure is None
     failed_step = None if ok else step_of(rollout, failure[0])
     message = None if ok else failure[1]
@@ -142,7 +147,7 @@ def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str,
                    f"{path_pos.max() * 1e3:.3f} mm / {math.degrees(path_ang.max()):.3f}°")
     wall = rollout.wall_time + time.perf_counter() - start
     return Verification(
-        clearance_mode=clearance_mode,
+        clearance_mode=requirement.name,
         min_link_clearance=float(links[i_min, link_min]),
         min_link_clearance_time=float(rollout.time[i_min]),
         min_link_clearance_step=step_of(rollout, int(i_min)),
@@ -166,10 +171,10 @@ def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str,
     )
 
 
-def _first_failure(rollout, mode, links, link_contacts, path_pos, path_ang) -> tuple[int, str] | None:
-    """The earliest broken requirement: its physics sample and one sentence, or None."""
-    limit = 0.0 if mode == "ccp" else EXECUTED_LINKS_CLEARANCE
-    too_close = links <= limit if mode == "ccp" else links < limit
+def _first_failure(rollout, requirement, need, links, link_contacts, path_pos, path_ang) -> tuple[int, str] | None:
+    """The earliest broken requirement: its physics sample and one sentence, or None; ``need``: what
+    links 1..n−1 keep (``requirement.executed_link_need``)."""
+    too_close = need.broken(links)
     candidates = []
     if np.any(link_contacts):
         i = int(np.argmax(link_contacts.any(axis=1)))
@@ -180,9 +185,7 @@ def _first_failure(rollout, mode, links, link_contacts, path_pos, path_ang) -> t
     if np.any(too_close):
         i = int(np.argmax(too_close.any(axis=1)))
         link = int(np.argmax(too_close[i]))
-        need = "> 0 mm (ccp mode)" if mode == "ccp" else f"≥ {EXECUTED_LINKS_CLEARANCE * 1e3:g} mm (links mode)"
-        candidates.append((i, 1, f"link {link + 1} clearance {links[i, link] * 1e3:.2f} mm at "
-                                 f"{_where(rollout, i)}; required {need}"))
+        candidates.append((i, 1, requirement.executed_failure(link + 1, links[i, link], _where(rollout, i), need)))
     off = (path_pos > PATH_POSITION_TOL) | (path_ang > PATH_ORIENTATION_TOL)
     if np.any(off):
         i = int(np.argmax(off))

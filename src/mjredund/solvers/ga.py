@@ -7,9 +7,9 @@ is read everywhere here) are
 - pose: |x − x_d| ≤ 1 mm, |y − y_d| ≤ 1 mm, |φ − φ_d| ≤ 0.1° (``problem.tolerance``);
 - clearance: min of ``problem.distances`` ≥ ``problem.d0`` (ccp: the CCPs' d_p ≥ 15 mm; links: surface
   clearance of links 1 … n−1 ≥ 10 mm);
-- tool: the tool capsule's surface distance ≥ −0.5 mm (``task.TOOL_CLEARANCE``). The pose tolerance alone does
-  not give this: a tip 1 mm inside the contour puts the tool's rounded end 1 mm into the obstacle. So it is a third
-  constraint, in both modes.
+- tool: the tool capsule's surface distance ≥ −0.5 mm (the requirement's ``tool_allowance``). The pose tolerance
+  alone does not give this: a tip 1 mm inside the contour puts the tool's rounded end 1 mm into the obstacle. So it
+  is a third constraint, in both modes.
 
 Constraint handling is Deb's rules (feasible before infeasible; feasible by fitness, infeasible by total
 violation, each constraint normalised by its own tolerance). Each generation keeps ``elite`` individuals
@@ -49,7 +49,7 @@ from mjredund.errors import ParameterError
 from mjredund.params import Params, angles, flag, integer, number
 from mjredund.solvers import ga_operators as ops
 from mjredund.solvers.base import Result, StepOutcome, walk
-from mjredund.task import MAX_JOINT_STEP, TOOL_CLEARANCE, Problem
+from mjredund.task import MAX_JOINT_STEP, Problem
 
 # Paper §5: the GA's box half-widths for the 4-DOF seed arm.
 PAPER_DELTA_THETA = tuple(math.radians(d) for d in (4.0, 7.0, 8.0, 4.0))
@@ -121,7 +121,7 @@ def _fix(chain, x, ref, repair_iterations, lower, upper):
 
 @ck.compiled
 def _scores(chain, x, centre, ref, tol, d0, scale):
-    f, g = ck.population_scores(chain, x, centre, ref, tol, d0, TOOL_CLEARANCE)
+    f, g = ck.population_scores(chain, x, centre, ref, tol, d0, chain.tool_min)
     return f, g, ops.constraint_violation(g, scale)
 
 
@@ -187,7 +187,7 @@ class StepGA:
         self.half = p.box(problem.arm.n)
         self.tol = np.asarray(problem.tolerance, dtype=float)
         # constraint scales: ε_d per pose component, d0, and the tool's 0.5 mm.
-        scale = np.concatenate([self.tol, [problem.d0, -TOOL_CLEARANCE]])
+        scale = np.concatenate([self.tol, [problem.d0, -problem.requirement.tool_allowance]])
         n_child = p.population - p.elite
         self.settings = (self.tol, problem.d0, scale, p.population, p.elite,
                          int(round(p.crossover_fraction * n_child)), p.tournament, p.mutation_scale, p.mutation_rate,
@@ -211,10 +211,11 @@ def describe_violation(g: np.ndarray, problem: Problem) -> str:
         parts.append(f"pose outside ε_d (|e| = {e[0] * 1e3:.3f} mm, {e[1] * 1e3:.3f} mm, "
                      f"{math.degrees(e[2]):.3f}°)")
     if g[3] > 0:
-        what = "CCP clearance" if problem.clearance == "ccp" else "link clearance"
-        parts.append(f"{what} {(problem.d0 - g[3]) * 1e3:.2f} mm < d0 = {problem.d0 * 1e3:g} mm")
+        parts.append(f"{problem.requirement.guard.noun} clearance {(problem.d0 - g[3]) * 1e3:.2f} mm "
+                     f"< d0 = {problem.d0 * 1e3:g} mm")
     if g[4] > 0:
-        parts.append(f"tool clearance {(TOOL_CLEARANCE - g[4]) * 1e3:.2f} mm < {TOOL_CLEARANCE * 1e3:g} mm")
+        tool = problem.requirement.tool_allowance
+        parts.append(f"tool clearance {(tool - g[4]) * 1e3:.2f} mm < {tool * 1e3:g} mm")
     return "; ".join(parts)
 
 

@@ -128,7 +128,7 @@ def solve(problem: Problem, params: MinkParams | None = None, rng=None) -> Resul
     frame = mink.FrameTask("ee", "site", position_cost=params.position_cost,
                            orientation_cost=params.orientation_cost)
     posture = mink.PostureTask(model, cost=params.posture_cost)
-    if problem.clearance == "links":
+    if problem.requirement.guards_links:
         guarded, minimum = [f"link{i + 1}" for i in range(arm.n - 1)], problem.d0
     else:
         guarded = [CCP_GEOM.format(i + 1) for i in range(len(arm.ccp_site_ids))]

@@ -5,11 +5,11 @@ Beyond the paper. Every step's configurations that meet the pose exactly form a 
 branches, nodes that break the clearance mode's requirement dropped and every joint limited to
 MAX_JOINT_STEP per step, finds the path from θ0 of least Σ_k Σ_i |θ_i(k) − θ_i(k−1)|: the global
 optimum up to the discretisation.
-The requirement a node must meet is the mode's whole one: ccp, every CCP ≥ d0 and links 1..n−1 clear of
-the obstacle (≥ LINK_TOUCH_MARGIN); links, links 1..n−1 ≥ d0. Its margin, the least of (distance − what
-it must keep) over those guards, is ≥ 0 exactly when the node is allowed. A joint range narrower than a
-full turn is kept too (each wrapped angle has one representative inside it, and a move may not cross
-its gap); a wider one is only checked on the result.
+The requirement a node must meet is the mode's whole one (``Requirement.planned_needs``): ccp, every CCP
+≥ d0 and links 1..n−1 clear of the obstacle (≥ LINK_TOUCH_MARGIN); links, links 1..n−1 ≥ d0. Its
+margin, the least of (distance − what it must keep) over those guards, is ≥ 0 exactly when the node is
+allowed. A joint range narrower than a full turn is kept too (each wrapped angle has one representative
+inside it, and a move may not cross its gap); a wider one is only checked on the result.
 A pure grid would be biased: the least L1 move between two poses holds one joint still (or rides the
 clearance boundary), which a grid can only approximate, paying up to a cell's worth of motion at every
 step. So besides its nodes the programme keeps exact off-grid states: the points that hold a joint of a
@@ -36,7 +36,7 @@ from mjredund import clearance, selfmotion
 from mjredund.errors import ParameterError
 from mjredund.params import Params, flag, integer, number
 from mjredund.solvers.base import Result
-from mjredund.task import LINK_TOUCH_MARGIN, MAX_JOINT_STEP, TOOL_CLEARANCE, Problem, wrap_angle
+from mjredund.task import MAX_JOINT_STEP, Problem, wrap_angle
 
 # The programme keeps ~150 bytes per (step, θ1 node, off-grid slot), measured: this bounds it near 2 GiB.
 MAX_PROGRAMME_CELLS = 12_000_000
@@ -121,12 +121,8 @@ class _Task:
         geometry = np.array([*arm.lengths, *arm.base, arm.base_yaw, *arm.obstacle_centre, arm.obstacle_radius])
         guarded = slice(0, arm.n - 1)
         caps = np.stack([arm.capsule_start[guarded], arm.capsule_end[guarded], arm.capsule_radius[guarded]])
-        if problem.clearance == "ccp":
-            ccp_links, ccp_offsets = arm.ccp_links.astype(np.int64), arm.ccp_offsets.astype(float)
-            ccp_need, link_need = problem.d0, LINK_TOUCH_MARGIN
-        else:
-            ccp_links, ccp_offsets = np.zeros(0, np.int64), np.zeros(0)
-            ccp_need, link_need = 0.0, problem.d0
+        ccp_links, ccp_offsets = problem.requirement.planned_points(arm)
+        ccp_need, link_need = problem.requirement.planned_needs(problem.d0)
         ranges = _modelled_ranges(arm)
         refs = problem.references[1:]
         wrists = np.column_stack([selfmotion.wrist_points(arm, refs) - arm.base, refs[:, 2]])
@@ -222,11 +218,7 @@ def _path(problem: Problem, theta1: np.ndarray, elbow: np.ndarray) -> np.ndarray
 
 def _requirement(problem: Problem) -> str:
     """The requirement the programme's states meet, in words."""
-    if problem.clearance == "ccp":
-        text = (f"every CCP {problem.d0 * 1e3:g} mm and links 1-{problem.arm.n - 1} "
-                f"{LINK_TOUCH_MARGIN * 1e3:g} mm clear of the obstacle")
-    else:
-        text = f"links 1-{problem.arm.n - 1} {problem.d0 * 1e3:g} mm clear of the obstacle"
+    text = problem.requirement.planned_words(problem.arm.n, problem.d0)
     if np.isfinite(_modelled_ranges(problem.arm)[0]).any():
         text += " inside the joint ranges"
     return text
@@ -249,11 +241,12 @@ def plan(problem: Problem, params: OptimalParams | None = None) -> Plan:
                     f"{math.degrees(MAX_JOINT_STEP):g}° per joint of any path that reaches step {failed - 1} "
                     f"(θ1 grid {params.grid})")
     tool = clearance.link_distances(problem.arm, path[1:])[:, -1]  # the same for any path: the pose fixes it
-    if np.any(tool < TOOL_CLEARANCE):
-        k = int(np.argmax(tool < TOOL_CLEARANCE)) + 1
+    allowance = problem.requirement.tool_allowance
+    if np.any(tool < allowance):
+        k = int(np.argmax(tool < allowance)) + 1
         return Plan(path[:k], _cost(path[:k]), grid_cost, 0, k,
                     f"step {k}: the pose puts the tool {-tool[k - 1] * 1e3:.2f} mm into the obstacle "
-                    f"(at most {-TOOL_CLEARANCE * 1e3:g} mm)")
+                    f"(at most {-allowance * 1e3:g} mm)")
     passes = 0
     cost = grid_cost
     spacing = math.pi / params.grid  # the first tube: half the grid spacing
@@ -287,7 +280,8 @@ def _load_kernel(problem: Problem) -> None:
     """Run the compiled programme once in this process (on the task's first step alone)."""
     global _kernel_loaded
     if not _kernel_loaded:
-        plan(replace(problem, references=problem.references[:2]), OptimalParams(refine=False))
+        plan(replace(problem, clearance=problem.requirement, references=problem.references[:2]),
+             OptimalParams(refine=False))
         _kernel_loaded = True
 
 
