@@ -28,7 +28,7 @@ from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
 from mjredund.solvers import METHODS, get_solver  # noqa: E402
 from mjredund.solvers.ejm import EjmParams  # noqa: E402
 from mjredund.table import markdown_table, text_table, write_readme_block  # noqa: E402
-from mjredund.task import Problem  # noqa: E402
+from mjredund.task import CLEARANCE_MODES, Problem  # noqa: E402
 from mjredund.verify import verify_rollout  # noqa: E402
 
 # The goals on these machines [s], per step (median) and per full circle.
@@ -90,7 +90,7 @@ def bench_methods(problem: Problem, repeats: int, seed: int) -> tuple[dict, dict
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", default=str(DEFAULT_MODEL))
-    p.add_argument("--clearance", choices=("ccp", "links", "both"), default="both",
+    p.add_argument("--clearance", choices=(*CLEARANCE_MODES, "both"), default="both",
                    help="clearance mode(s) to time the methods in (default: both)")
     p.add_argument("--repeats", type=int, default=3, help="full circles per method (default: 3)")
     p.add_argument("--seed", type=int, default=0)
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     arm = load_arm(args.model)
-    modes = ("ccp", "links") if args.clearance == "both" else (args.clearance,)
+    modes = CLEARANCE_MODES if args.clearance == "both" else (args.clearance,)
     by_mode, paths = {}, {}
     for mode in modes:
         print(f"solving every method {args.repeats}× ({mode} mode)…", file=sys.stderr, flush=True)
