@@ -23,7 +23,8 @@ from pathlib import Path
 import pytest
 from conftest import TINY_SUITE
 
-from mjredund import cli_support, report_cli, resultsdb, solvers, suites, sweep, sweep_cli
+from mjredund import cli_support, render, report_cli, resultsdb, solvers, suites, sweep, sweep_cli
+from mjredund.errors import MjRedundError
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
@@ -120,9 +121,16 @@ def slow_sweep(suite_file: Path, db: Path, workers: str) -> list[str]:
 
 
 def long_run(out: Path) -> list[str]:
-    """The optimum on its finest grid: far longer than any moment the loop picks."""
-    return [script("run"), "--method", "optimal", "--param", "grid=720", "--no-sim", "--quiet", "--json",
-            str(out)]
+    """A two-minute video of the motion: rendering it takes far longer than any moment the loop picks."""
+    return [script("run"), "--method", "gpm-rpf", "--step-time", "1", "--render", "--out", str(out), "--quiet"]
+
+
+def have_gl() -> bool:
+    try:
+        render.check_gl()
+    except MjRedundError:
+        return False
+    return True
 
 
 def two_signals(argv: list[str], delay: float, gap: float, first: int, cwd: Path) -> tuple[int | None, str]:
@@ -146,11 +154,12 @@ def test_two_signals_back_to_back_at_random_moments_are_one_line_and_130(suite_f
     statement on (imports, suite generation, worker start-up, cases, the slow case), back to back or a
     few milliseconds apart, the first a SIGTERM now and then. Two tries run at a time."""
     rng = random.Random(20261216)
+    gl = have_gl()
     tries = []
     for i in range(54):
         folder = tmp_path / f"try{i}"
         folder.mkdir()
-        kind = ("run", long_run(folder / "r.json")) if i % 4 == 3 else \
+        kind = ("run", long_run(folder / "v")) if i % 4 == 3 and gl else \
             ("sweep", slow_sweep(suite_file, folder / "x.sqlite", "1" if i % 2 else "0"))
         gap = 0.0 if i % 3 else rng.uniform(0, 0.2)
         first = signal.SIGTERM if i % 5 == 4 else signal.SIGINT
@@ -161,8 +170,8 @@ def test_two_signals_back_to_back_at_random_moments_are_one_line_and_130(suite_f
            if not (code == 130 and err.count("\n") == 1 and err.startswith(f"{t[0][0]}.py: interrupted")
                    and "Traceback" not in err)]
     assert not bad, bad
-    for _, _, _, _, folder in tries:  # nothing half-written: no JSON of an interrupted run
-        assert not (folder / "r.json").exists()
+    for _, _, _, _, folder in tries:  # nothing half-written: no video of an interrupted run
+        assert not list(folder.glob("v/*.mp4"))
 
 
 def test_a_second_signal_does_not_cut_the_clean_up_short(capsys):

@@ -41,6 +41,7 @@ import atexit
 import contextlib
 import itertools
 import os
+import select
 import signal
 import stat
 import sys
@@ -146,6 +147,44 @@ def _can_raise_in(frame) -> bool:
     return True
 
 
+class _Waker:
+    """A thread that gets the guard's signals to the main thread. The kernel gives a process's signal to any
+    of its threads (BLAS and numba start some), and a main thread asleep in a wait (a sleep, a pipe, a lock)
+    runs Python's handler only once a signal reaches it: Python writes every signal to a wakeup pipe, and
+    this thread then sends SIGUSR1 (a handler that does nothing) to the main thread itself. It also keeps
+    the guard's timer, sent as SIGALRM to the main thread for the same reason."""
+
+    def __init__(self):
+        self.main = threading.main_thread().ident
+        self.wakeup_r, wakeup_w = os.pipe()
+        self.poke_r, self.poke_w = os.pipe()
+        for fd in (self.wakeup_r, wakeup_w, self.poke_r, self.poke_w):
+            os.set_blocking(fd, False)
+        self.due: float | None = None  # [s] monotonic, when SIGALRM is due
+        signal.signal(signal.SIGUSR1, lambda signum, frame: None)
+        signal.set_wakeup_fd(wakeup_w, warn_on_full_buffer=False)
+        threading.Thread(target=self._run, name="mjredund-signals", daemon=True).start()
+
+    def alarm_in(self, delay: float) -> None:
+        """SIGALRM to the main thread in ``delay`` seconds (replacing the one due); from a handler too."""
+        self.due = time.monotonic() + delay
+        with contextlib.suppress(BlockingIOError):
+            os.write(self.poke_w, b"\0")
+
+    def _run(self) -> None:
+        while True:
+            due = self.due
+            wait = None if due is None else max(0.0, due - time.monotonic())
+            ready, _, _ = select.select([self.wakeup_r, self.poke_r], [], [], wait)
+            for fd in ready:
+                data = os.read(fd, 512)
+                if fd == self.wakeup_r and set(data) & set(_SIGNALS):
+                    signal.pthread_kill(self.main, signal.SIGUSR1)
+            if due is not None and due is self.due and time.monotonic() >= due:
+                self.due = None
+                signal.pthread_kill(self.main, signal.SIGALRM)
+
+
 class _Guard:
     """SIGINT and SIGTERM while a tool runs: the handler only counts, and the first signal alone raises
     KeyboardInterrupt, so a second Ctrl-C can neither interrupt the clean-up the first started nor re-enter
@@ -172,6 +211,7 @@ class _Guard:
         self.owner = False
         self.previous: dict[int, Any] = {}
         self.previous_hook = sys.unraisablehook
+        self.waker: _Waker | None = None
 
     def arm(self) -> None:
         self.owner = hasattr(signal.getsignal(signal.SIGINT), "mjredund_tool")
@@ -179,6 +219,7 @@ class _Guard:
         if self.owner:
             signal.signal(signal.SIGALRM, self.on_alarm)
             sys.unraisablehook = self.on_unraisable
+            self.waker = _Waker()
         for s in _SIGNALS:
             self.previous[s] = signal.signal(s, self.on_signal)
 
@@ -200,9 +241,9 @@ class _Guard:
             if left <= 0:
                 self.end_now()
             if not _can_raise_in(frame):
-                signal.setitimer(signal.ITIMER_REAL, max(1e-3, min(_RETRY, left)))  # 0 would disarm it
+                self.waker.alarm_in(min(_RETRY, left))
                 return
-            signal.setitimer(signal.ITIMER_REAL, max(1e-3, left))
+            self.waker.alarm_in(left)
         self.raised = True
         raise KeyboardInterrupt
 
@@ -214,7 +255,7 @@ class _Guard:
     def on_unraisable(self, unraisable) -> None:
         if self.signalled and isinstance(unraisable.exc_value, KeyboardInterrupt):
             self.raised = False  # a finaliser or callback swallowed it: raise it again shortly
-            signal.setitimer(signal.ITIMER_REAL, _RETRY)
+            self.waker.alarm_in(_RETRY)
             return
         self.previous_hook(unraisable)
 
