@@ -147,7 +147,7 @@ def test_all_on_a_five_link_arm_runs_the_strategies_and_skips_the_optimum(capsys
                           "--json", str(path))
     records = json.loads(path.read_text())
     assert [r["method"] for r in records] == ["gpm-mxdc", "gpm-rpf", "ejm", "ga", "mink"]
-    assert "optimal: skipped: the self-motion manifold is parameterised for one degree of redundancy" in err
+    assert "optimal: skipped: optimal needs redundancy n − m = 1, the task has 2" in err
     assert code == (0 if all(r["success"] for r in records) else 1)
     assert all(np.array(r["joint_references"]).shape[1] == 5 for r in records)
 

@@ -27,10 +27,10 @@ from mjredund.cli_support import (
     report_failures,
     run_main,
 )
-from mjredund.errors import MjRedundError, ParameterError
+from mjredund.errors import ParameterError
 from mjredund.model import DEFAULT_MODEL, load_arm
 from mjredund.solvers import METHODS, get_method
-from mjredund.table import summary_table
+from mjredund.table import optimum_record, summary_table
 from mjredund.task import CLEARANCE_MODES, Problem, total_joint_displacement
 
 DEFAULT_OUT = Path("videos")
@@ -87,14 +87,14 @@ def _run(args: argparse.Namespace) -> int:
     if args.render:
         render.check_model(arm, duration=steps * args.step_time)
     problem = Problem(arm, args.clearance)
-    if args.method == "all":
-        from mjredund.selfmotion import check_one_redundancy
+    if args.method == "all":  # one method named is run and refuses a task it is not written for itself
+        from mjredund.selfmotion import redundancy
 
-        try:
-            check_one_redundancy(arm)
-        except MjRedundError as exc:  # the four strategies still apply; only the optimum cannot be scored
-            methods.remove("optimal")
-            _progress(args, f"optimal: skipped: {exc}")
+        for m in list(methods):
+            why = get_method(m).why_not(redundancy(arm.n))
+            if why is not None:
+                methods.remove(m)
+                _progress(args, f"{m}: skipped: {why}")
 
     records, rollouts = [], {}
     for m in methods:
@@ -194,14 +194,15 @@ def _solve_one(args: argparse.Namespace, problem: Problem, method: str, params=N
     return record, rollout
 
 
-def video_caption(record: dict[str, Any], optimal: dict[str, Any] | None = None) -> str:
-    """One method's line in the comparison video: Σ|Δθ|, its ratio to the optimum (``optimal``, a
-    successful record of the optimal method, or None), the least link clearance simulated, the verdict."""
+def video_caption(record: dict[str, Any], optimum: dict[str, Any] | None = None) -> str:
+    """One method's line in the comparison video: Σ|Δθ|, its ratio to the optimum (``optimum``, a
+    successful record of a method that scores the others, or None), the least link clearance simulated,
+    the verdict."""
     q = np.asarray(record["joint_references"])
     total = record["total_joint_displacement"]
     gap = ""
-    if optimal is not None:
-        q_opt = np.asarray(optimal["joint_references"])
+    if optimum is not None:
+        q_opt = np.asarray(optimum["joint_references"])
         # A method that stopped part-way made fewer steps: its ratio is to the optimum's total over the
         # same steps; set against the whole circle's it would seem to beat the optimum.
         best = total_joint_displacement(q_opt[:len(q)])
@@ -216,14 +217,14 @@ def _render(args, arm, problem: Problem, records, rollouts) -> None:
     from mjredund import figures, render
 
     out = Path(args.out)  # made when the first file is written
-    optimal = next((r for r in records if r["method"] == "optimal" and r["success"]), None)
+    optimum = optimum_record(records)
     captions = {}
     for r in records:
         m = r["method"]
         if m not in rollouts:
             continue
         label = f"{m} ({problem.clearance})"
-        captions[m] = video_caption(r, optimal)
+        captions[m] = video_caption(r, optimum)
         _progress(args, f"{m}: rendering video…")
         with heartbeat(f"{m}: still rendering", quiet=args.quiet):
             video = render.render_rollout(arm, rollouts[m], out / f"{m}.mp4", label=label)

@@ -18,13 +18,18 @@ POSE_DOF = 3  # (x, y, φ) in the plane
 BRANCHES = (1.0, -1.0)  # elbow sign of θ3
 
 
+def redundancy(n_joints: int) -> int:
+    """r = n − m of the planar pose task on an arm of ``n_joints`` hinge joints."""
+    return n_joints - POSE_DOF
+
+
 def check_one_redundancy(arm: Arm) -> None:
     """Raise MjRedundError unless the arm has exactly one degree of redundancy for the planar pose."""
-    if arm.n - POSE_DOF != 1:
+    if redundancy(arm.n) != 1:
         raise MjRedundError(
             f"the self-motion manifold is parameterised for one degree of redundancy (n − m = 1: "
             f"{POSE_DOF + 1} joints for the planar pose task); model '{arm.name}' has {arm.n} joints "
-            f"(n − m = {arm.n - POSE_DOF})")
+            f"(n − m = {redundancy(arm.n)})")
 
 
 def wrist_points(arm: Arm, pose: np.ndarray) -> np.ndarray:

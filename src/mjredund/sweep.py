@@ -42,6 +42,7 @@ import numpy as np
 from mjredund import resultsdb
 from mjredund.cli_support import one_line
 from mjredund.errors import MjRedundError
+from mjredund.failures import STATUS_KINDS
 from mjredund.task import CLEARANCE_MODES
 
 try:
@@ -87,16 +88,23 @@ def is_stochastic(method: str) -> bool:
 
 def plan_cases(tasks: Sequence, methods: Sequence[str], modes: Sequence[str], seeds: Sequence[int],
                grids: dict[str, list[dict[str, Any]]]) -> list[Case]:
-    """The product of the sweep, tasks outermost; a method that needs four joints (the optimum) is left
-    out on other arms, and a deterministic method runs once per task, mode and parameter set."""
+    """The product of the sweep, tasks outermost; a method written for another redundancy than a task's
+    (the optimum: r = 1) is left out on it, and a deterministic method runs once per task, mode and
+    parameter set."""
+    from mjredund.selfmotion import redundancy
+    from mjredund.solvers import get_method
+
+    def applies(task, method: str) -> bool:
+        return get_method(method).applies_to(redundancy(task.n_joints))
+
     size = sum(len(modes) * (len(seeds) if is_stochastic(m) else 1) * len(grids.get(m, [{}]))
-               for t in tasks for m in methods if m != "optimal" or t.n_joints == 4)
+               for t in tasks for m in methods if applies(t, m))
     if size > MAX_CASES:
         raise MjRedundError(f"the sweep has {size} cases, above the {MAX_CASES} one sweep may run; split it")
     cases = []
     for task in tasks:
         for method in methods:
-            if method == "optimal" and task.n_joints != 4:
+            if not applies(task, method):
                 continue
             for mode in modes:
                 for seed in (seeds if is_stochastic(method) else [None]):
@@ -190,10 +198,9 @@ def figures_of(record: dict[str, Any]) -> dict[str, Any]:
     })
     sim = record.get("sim")
     if sim is not None:
-        for key in ("max_position_error", "max_orientation_error", "min_link_clearance", "min_tool_clearance",
-                    "contacts", "realtime_factor", "ok", "message"):
-            value = sim[key]
-            row[f"sim_{key}"] = int(value) if isinstance(value, bool) else value
+        for column, _ in resultsdb.SIM_COLUMNS:
+            value = sim[column.removeprefix("sim_")]
+            row[column] = int(value) if isinstance(value, bool) else value
     return row
 
 
@@ -616,6 +623,13 @@ _INSERT = (f"INSERT OR IGNORE INTO runs ({', '.join(_RUN_COLUMNS)}) "
            f"VALUES ({', '.join('?' for _ in _RUN_COLUMNS)})")
 
 
+def _values(row: dict[str, Any]) -> list:
+    """The insert's values of ``row``; a case that did not finish (status error, timeout) has no record,
+    and its status is its failure kind."""
+    kind = row["status"] if row["status"] in STATUS_KINDS else row.get("failure_kind")
+    return [kind if c == "failure_kind" else row.get(c) for c in _RUN_COLUMNS]
+
+
 def _job(case: Case, task, simulate: bool, step_time: float) -> dict[str, Any]:
     return {"kind": "case", "task_id": task.task_id, "name": task.name, "model": task.model,
             "method": case.method, "mode": case.mode, "seed": case.seed, "params": case.params,
@@ -694,7 +708,7 @@ def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate
                 row = {"run_key": key, "task_id": case.task_id, "method": case.method, "mode": case.mode,
                        "seed": case.seed, "params": case.params, "version": VERSION, **out}
                 with con:
-                    con.execute(_INSERT, [row.get(c) for c in _RUN_COLUMNS])
+                    con.execute(_INSERT, _values(row))
                 written[row["status"]] += 1
                 bar.update(written)
                 if on_row is not None:

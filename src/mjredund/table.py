@@ -24,10 +24,21 @@ def text_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
     return "\n".join([line(cells[0]), "  ".join("-" * w for w in widths)] + [line(r) for r in cells[1:]])
 
 
+def optimum_record(records: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
+    """The first successful record among ``records`` of a method that scores the others (an optimum)."""
+    from mjredund.solvers import METHODS  # here, not above: the report reads this module's tables, not MuJoCo
+
+    def scores_others(name: str) -> bool:  # a record of a method no longer registered scores nothing
+        method = METHODS.get(name)
+        return method is not None and method.scores_others
+
+    return next((r for r in records if r["success"] and scores_others(r["method"])), None)
+
+
 def optimum_total(records: Sequence[dict[str, Any]]) -> float | None:
-    """The optimal method's total joint displacement among result records, when it ran and succeeded."""
-    return next((r["total_joint_displacement"] for r in records if r["method"] == "optimal" and r["success"]),
-                None)
+    """The optimum's total joint displacement among result records, when one ran and succeeded."""
+    best = optimum_record(records)
+    return None if best is None else best["total_joint_displacement"]
 
 
 def summary_table(records: Sequence[dict[str, Any]]) -> str:

@@ -24,13 +24,26 @@ Solver = Callable[..., Result]
 
 @dataclass(frozen=True)
 class Method:
-    """One registered method: its name, solve function and parameter dataclass."""
+    """One registered method: its name, solve function, parameter dataclass and what the sweep, the
+    command line, the tables and the report need to know of it without knowing its name."""
 
     name: str
     solve: Solver
     params: type
-    stochastic: bool = False
+    stochastic: bool = False  # draws from its random generator: each seed is its own case
     paper: bool = True  # one of the paper's strategies (not the optimum or a peer solver)
+    scores_others: bool = False  # an optimum: every other method's gap is its total over this one's
+    needs_redundancy: int | None = None  # the only r = n − m it is written for (None: any)
+
+    def applies_to(self, redundancy: int) -> bool:
+        """Whether the method can run on a task of ``redundancy`` r = n − m."""
+        return self.needs_redundancy is None or redundancy == self.needs_redundancy
+
+    def why_not(self, redundancy: int) -> str | None:
+        """Why the method cannot run on a task of ``redundancy``, in words; None where it can."""
+        if self.applies_to(redundancy):
+            return None
+        return f"{self.name} needs redundancy n − m = {self.needs_redundancy}, the task has {redundancy}"
 
     def make_params(self, overrides: Mapping[str, Any] | None = None):
         """The parameters with ``overrides`` applied (values already typed), validated."""
@@ -54,7 +67,8 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("gpm-rpf", gpm.solve_rpf, gpm.RpfParams),
     Method("ejm", ejm.solve, ejm.EjmParams),
     Method("ga", ga.solve, ga.GAParams, stochastic=True),
-    Method("optimal", optimal.solve, optimal.OptimalParams, paper=False),
+    # The optimum searches the closed-form self-motion curve, which exists for one degree of redundancy.
+    Method("optimal", optimal.solve, optimal.OptimalParams, paper=False, scores_others=True, needs_redundancy=1),
     Method("mink", mink_ik.solve, mink_ik.MinkParams, paper=False),
 )}
 
