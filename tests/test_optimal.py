@@ -303,7 +303,7 @@ def test_the_generated_task_needs_the_links_guarded(generated, monkeypatch):
     # ... and drives a link into the obstacle, which the task contract refuses.
     assert ev["links"][:, :-1].min() < 0
     violation = problem.first_violation(ccp_only.q)
-    assert violation is not None and violation.kind == "clearance" and "touches the obstacle" in violation.message
+    assert violation is not None and violation.kind == "link_contact" and "touches the obstacle" in violation.message
 
 
 def test_the_generated_optimum_keeps_the_whole_requirement(generated):

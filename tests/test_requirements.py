@@ -48,7 +48,7 @@ def test_the_margin_is_met_exactly_where_no_clearance_failure_is(arm, requiremen
     rng = np.random.default_rng(3)
     q = arm.home + rng.normal(0.0, 0.4, (300, arm.n))
     margin = requirement.margin(arm, q, requirement.d0)
-    met = [not any(f.kind == "clearance" for f in requirement.failures(arm, q[i:i + 1], requirement.d0))
+    met = [not any(f.kind != "tool" for f in requirement.failures(arm, q[i:i + 1], requirement.d0))
            for i in range(len(q))]
     assert np.array_equal(margin >= 0, met)
     assert 0 < sum(met) < len(q)  # both sides are sampled
@@ -92,4 +92,4 @@ def test_a_requirement_on_the_links_drives_the_walk_the_record_and_the_verifier(
     assert verify_rollout(arm, ro, WIDE, problem.references, d0=0.0125).ok
     # The reference check words its failures from the requirement too.
     v = Problem(arm, WIDE, d0=0.013).first_violation(record["joint_references"])
-    assert v.kind == "clearance" and v.message.endswith("mm from the obstacle, needs ≥ 13 mm")
+    assert v.kind == "link_clearance" and v.message.endswith("mm from the obstacle, needs ≥ 13 mm")

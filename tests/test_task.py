@@ -87,10 +87,10 @@ def test_the_requirement_of_each_mode_is_its_d0_and_links_not_touching(arm, exac
     # Just above and just below each mode's measured minimum.
     assert Problem(arm, "ccp", d0=ccp - 1e-6, references=refs).first_violation(q) is None
     v = Problem(arm, "ccp", d0=ccp + 1e-4, references=refs).first_violation(q)
-    assert v.kind == "clearance" and "CCP" in v.message and f"needs ≥ {(ccp + 1e-4) * 1e3:g} mm" in v.message
+    assert v.kind == "ccp_clearance" and "CCP" in v.message and f"needs ≥ {(ccp + 1e-4) * 1e3:g} mm" in v.message
     assert Problem(arm, "links", d0=links - 1e-6, references=refs).first_violation(q) is None
     v = Problem(arm, "links", d0=links + 1e-4, references=refs).first_violation(q)
-    assert v.kind == "clearance" and v.message.startswith(f"step {v.step}: link ")
+    assert v.kind == "link_clearance" and v.message.startswith(f"step {v.step}: link ")
     # The margin agrees with the check: its sign is whether the configuration meets the requirement.
     for mode in ("ccp", "links"):
         p = Problem(arm, mode, references=refs)
@@ -104,7 +104,7 @@ def test_ccp_mode_also_refuses_a_touching_link(arm):
     assert clearance.ccp_distances(arm, q[1]).min() > 0.015  # the paper's requirement alone would pass
     problem = Problem(arm, "ccp", references=kinematics.tool_pose(arm, q))
     v = problem.first_violation(q)
-    assert v.kind == "clearance" and v.message.startswith("step 1: link 2 touches the obstacle (")
+    assert v.kind == "link_contact" and v.message.startswith("step 1: link 2 touches the obstacle (")
 
 
 def test_d0_defaults_per_mode_and_is_checked(arm):

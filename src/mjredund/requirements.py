@@ -18,7 +18,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from mjredund import clearance
+from mjredund import clearance, failures
+from mjredund.failures import FailureKind, Wording
 from mjredund.model import Arm
 
 # The tool rides on the contour; its capsule may dip this far into the obstacle [m].
@@ -53,7 +54,7 @@ class Failure(NamedTuple):
     """A broken requirement at row ``row`` of the configurations checked, its kind and its sentence."""
 
     row: int
-    kind: str
+    kind: FailureKind
     text: str
 
 
@@ -61,6 +62,7 @@ class Guard:
     """The geometry a requirement keeps d0 from the obstacle (:data:`POINTS` or :data:`CAPSULES`)."""
 
     noun: str  # "CCP" or "link": how a failure names one of them
+    too_close: Wording  # the sentence of a guard nearer the obstacle than d0
 
     def distances(self, arm: Arm, q: np.ndarray) -> np.ndarray:
         """Guarded distances ``(..., g)`` [m] at configurations ``q (..., n)``."""
@@ -89,6 +91,7 @@ class _Points(Guard):
     """The configuration control points (CCPs), each fixed on its link."""
 
     noun = "CCP"
+    too_close = failures.CCP_CLEARANCE
 
     def distances(self, arm, q):
         return clearance.ccp_distances(arm, q)
@@ -111,6 +114,7 @@ class _Capsules(Guard):
     """The capsules of links 1 … n−1, surface to surface; the tool's is kept apart."""
 
     noun = "link"
+    too_close = failures.LINK_CLEARANCE
 
     def distances(self, arm, q):
         return clearance.link_distances(arm, q)[..., :-1]
@@ -194,25 +198,25 @@ class Requirement:
             bad = Need(d0).broken(points, CLEARANCE_SLACK)
             if bad.any():
                 i, j = (int(v) for v in np.argwhere(bad)[0])
-                found.append(Failure(i, "clearance", f"CCP {j + 1} is {points[i, j] * 1e3:.2f} mm from the "
-                                                     f"obstacle, needs {Need(d0).words()}"))
+                found.append(Failure(i, *self.guard.too_close(index=j + 1, distance=points[i, j] * 1e3,
+                                                              need=Need(d0).words())))
         need = self.link_need(d0)
         bad = need.broken(links, CLEARANCE_SLACK)
         if bad.any():
             i, j = (int(v) for v in np.argwhere(bad)[0])
-            text = (f"link {j + 1} touches the obstacle ({links[i, j] * 1e3:.2f} mm)" if need.strict else
-                    f"link {j + 1} is {links[i, j] * 1e3:.2f} mm from the obstacle, needs {need.words()}")
-            found.append(Failure(i, "clearance", text))
+            # A strict need of 0 is "does not touch": the links are not the guard, d0 is not theirs.
+            wording = failures.LINK_CONTACT if need.strict else failures.LINK_CLEARANCE
+            found.append(Failure(i, *wording(index=j + 1, distance=links[i, j] * 1e3, need=need.words())))
         if (tool < self.tool_allowance).any():
             i = int(np.argmax(tool < self.tool_allowance))
-            found.append(Failure(i, "tool", f"the tool is {-tool[i] * 1e3:.2f} mm inside the obstacle "
-                                            f"(at most {-self.tool_allowance * 1e3:g} mm)"))
+            found.append(Failure(i, *failures.TOOL(depth=-tool[i] * 1e3, allowed=-self.tool_allowance * 1e3)))
         return found
 
-    def executed_failure(self, link: int, distance: float, where: str, need: Need) -> str:
-        """The sentence for link ``link`` (1-based) at ``distance`` [m] breaking ``need``, its
+    def executed_failure(self, link: int, distance: float, where: str, need: Need) -> failures.Failure:
+        """The failure of link ``link`` (1-based) at ``distance`` [m] breaking ``need``, its
         :meth:`executed_link_need`, ``where`` (when) in the motion."""
-        return f"link {link} clearance {distance * 1e3:.2f} mm at {where}; required {need.words()} ({self.name} mode)"
+        return failures.SIM_CLEARANCE(link=link, distance=distance * 1e3, where=where, need=need.words(),
+                                      mode=self.name)
 
     def planned_words(self, n: int, d0: float) -> str:
         """What :meth:`planned_needs` asks of an ``n``-joint arm, in words."""

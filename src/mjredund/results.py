@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from mjredund import failures
 from mjredund.clearance import MujocoProbe
 from mjredund.solvers.base import Result
 from mjredund.task import Problem, pose_error, total_joint_displacement
@@ -65,11 +66,27 @@ def reference_record(problem: Problem, result: Result, seed: int | None) -> dict
         record["success"] = broken is None
         record["message"] = "ok" if broken is None else broken.message
         record["failed_step"] = None if broken is None else broken.step
+        record["failure_kind"] = None if broken is None else broken.kind.value
     else:
         record["success"] = False
         record["message"] = result.message
         record["failed_step"] = result.failed_step
+        record["failure_kind"] = _kind_of(result).value
     return record
+
+
+def _kind_of(result: Result) -> failures.FailureKind:
+    if result.failure_kind is None:
+        raise ValueError(f"{result.method} failed without a failure kind: {result.message}")
+    return failures.FailureKind(result.failure_kind)
+
+
+def fail_in_simulation(record: dict[str, Any], failure: failures.Failure, failed_step: int | None) -> None:
+    """Turn the record's verdict into the executed motion's ``failure`` at reference ``failed_step``."""
+    record["success"] = False
+    record["message"] = failures.SIMULATION_PREFIX + failure.text
+    record["failed_step"] = failed_step
+    record["failure_kind"] = failure.kind.value
 
 
 def record_path(problem: Problem, q: np.ndarray, name: str) -> dict[str, Any]:
@@ -107,9 +124,7 @@ def attach_verification(problem: Problem, record: dict[str, Any], rollout) -> No
     record["interpolation"] = sim.INTERPOLATION
     record["sim"] = ver.to_sim_dict()
     if record["success"] and not ver.ok:
-        record["success"] = False
-        record["message"] = f"simulation: {ver.message}"
-        record["failed_step"] = ver.failed_step
+        fail_in_simulation(record, failures.Failure(ver.failure_kind, ver.message), ver.failed_step)
 
 
 def run_method(problem: Problem, method: str, params=None, seed: int = 0, simulate: bool = False,

@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mjredund import kinematics
+from mjredund import failures, kinematics
 from mjredund.errors import ParameterError
+from mjredund.failures import FailureKind
 from mjredund.model import Arm
 from mjredund.requirements import REQUIREMENTS, Requirement, resolve
 
@@ -80,8 +81,13 @@ class Violation:
     """The first broken requirement of a path: its step, its kind and one sentence naming both."""
 
     step: int
-    kind: str  # "incomplete", "pose", "jump", "range", "clearance", "tool"
+    kind: FailureKind
     message: str
+
+    @classmethod
+    def at(cls, step: int, failure: failures.Failure) -> Violation:
+        """``failure`` at reference ``step``, its sentence starting with the step."""
+        return cls(step, failure.kind, failures.step_prefix(step) + failure.text)
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,21 +164,18 @@ class Problem:
             if over.any():
                 i = int(np.argmax(over))
                 e = err[i]
-                found.append(Violation(int(ks[i]), "pose",
-                                       f"step {ks[i]}: pose error ({e[0] * 1e3:.3f} mm, {e[1] * 1e3:.3f} mm, "
-                                       f"{math.degrees(e[2]):.3f}°) exceeds ε_d"))
+                found.append(Violation.at(int(ks[i]), failures.POSE(x=e[0] * 1e3, y=e[1] * 1e3,
+                                                                    phi=math.degrees(e[2]))))
             jump = np.abs(np.diff(q, axis=0)).max(axis=1)
             if (jump > MAX_JOINT_STEP).any():
                 i = int(np.argmax(jump > MAX_JOINT_STEP))
-                found.append(Violation(int(ks[i]), "jump",
-                                       f"step {ks[i]}: a joint jumps {math.degrees(jump[i]):.1f}° "
-                                       f"(at most {math.degrees(MAX_JOINT_STEP):g}° between references)"))
+                found.append(Violation.at(int(ks[i]), failures.JUMP(jump=math.degrees(jump[i]),
+                                                                    limit=math.degrees(MAX_JOINT_STEP))))
             found += self._range_violation(later, ks)
             found += self._clearance_violation(later, ks)
         if not partial and first_step + len(q) - 2 != self.steps:
-            found.append(Violation(len(q), "incomplete", f"only {len(q) - 1} of {self.steps} steps were solved"))
-        order = {"pose": 0, "jump": 1, "range": 2, "clearance": 3, "tool": 4, "incomplete": 5}
-        return min(found, key=lambda v: (v.step, order[v.kind])) if found else None
+            found.append(Violation(len(q), *failures.INCOMPLETE(solved=len(q) - 1, steps=self.steps)))
+        return min(found, key=lambda v: (v.step, _ORDER.index(v.kind))) if found else None
 
     def _range_violation(self, q: np.ndarray, ks: np.ndarray) -> list[Violation]:
         low, high = self.arm.joint_ranges[:, 0], self.arm.joint_ranges[:, 1]
@@ -180,10 +183,13 @@ class Problem:
         if not out.any():
             return []
         i, j = (int(v) for v in np.argwhere(out)[0])
-        return [Violation(int(ks[i]), "range",
-                          f"step {ks[i]}: joint {j + 1} leaves its range [{low[j]:.4g}, {high[j]:.4g}] rad "
-                          f"({q[i, j]:.4g} rad)")]
+        return [Violation.at(int(ks[i]), failures.RANGE(joint=j + 1, low=low[j], high=high[j], q=q[i, j]))]
 
     def _clearance_violation(self, q: np.ndarray, ks: np.ndarray) -> list[Violation]:
-        return [Violation(int(ks[f.row]), f.kind, f"step {ks[f.row]}: {f.text}")
+        return [Violation.at(int(ks[f.row]), failures.Failure(f.kind, f.text))
                 for f in self.requirement.failures(self.arm, q, self.d0)]
+
+
+# Within a step, the kinds first_violation reports in this order (its docstring's).
+_ORDER = (FailureKind.POSE, FailureKind.JUMP, FailureKind.RANGE, FailureKind.CCP_CLEARANCE,
+          FailureKind.LINK_CONTACT, FailureKind.LINK_CLEARANCE, FailureKind.TOOL, FailureKind.INCOMPLETE)

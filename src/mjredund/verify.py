@@ -27,8 +27,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mjredund import kinematics, requirements, simulate, task
+from mjredund import failures, kinematics, requirements, simulate, task
 from mjredund.errors import ParameterError
+from mjredund.failures import Failure, FailureKind
 from mjredund.model import Arm
 from mjredund.requirements import Requirement
 from mjredund.task import PATH_ORIENTATION_TOL, PATH_POSITION_TOL
@@ -55,6 +56,7 @@ class Verification:
     ok: bool
     message: str
     failed_step: int | None  # the reference step whose motion first broke the requirement
+    failure_kind: FailureKind | None  # what it broke; None when ok
     time: np.ndarray  # (K + 1,) [s] the physics samples nearest the reference times
     qpos: np.ndarray  # (K + 1, n) [rad] executed joint angles at those samples
     timestep: float  # [s] physics timestep of the full-rate figures above
@@ -83,6 +85,7 @@ class Verification:
             "ok": self.ok,
             "message": self.message,
             "failed_step": self.failed_step,
+            "failure_kind": None if self.failure_kind is None else self.failure_kind.value,
         }
 
 
@@ -140,7 +143,7 @@ def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str | Re
     failure = _first_failure(rollout, requirement, need, links, link_contacts, path_pos, path_ang)
     ok = failure is None
     failed_step = None if ok else step_of(rollout, failure[0])
-    message = None if ok else failure[1]
+    message = None if ok else failure[1].text
     if ok:
         message = (f"ok: min link clearance {links[i_min, link_min] * 1e3:.2f} mm (link {link_min + 1}, "
                    f"{_where(rollout, int(i_min))}), no contact, path tracking "
@@ -164,6 +167,7 @@ def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str | Re
         ok=ok,
         message=message,
         failed_step=failed_step,
+        failure_kind=None if ok else failure[1].kind,
         time=rollout.time[ref_index].copy(),
         qpos=rollout.qpos[ref_index].copy(),
         timestep=rollout.timestep,
@@ -171,17 +175,18 @@ def verify_rollout(arm: Arm, rollout: simulate.Rollout, clearance_mode: str | Re
     )
 
 
-def _first_failure(rollout, requirement, need, links, link_contacts, path_pos, path_ang) -> tuple[int, str] | None:
-    """The earliest broken requirement: its physics sample and one sentence, or None; ``need``: what
+def _first_failure(rollout, requirement, need, links, link_contacts, path_pos, path_ang
+                   ) -> tuple[int, Failure] | None:
+    """The earliest broken requirement: its physics sample and its failure, or None; ``need``: what
     links 1..n−1 keep (``requirement.executed_link_need``)."""
     too_close = need.broken(links)
     candidates = []
     if np.any(link_contacts):
         i = int(np.argmax(link_contacts.any(axis=1)))
         link = int(np.argmax(link_contacts[i] > 0))
-        candidates.append((i, 0, f"link {link + 1} touches the obstacle at {_where(rollout, i)}: "
-                                 f"{int(link_contacts[i].sum())} contact(s), distance "
-                                 f"{links[i, link] * 1e3:.2f} mm"))
+        candidates.append((i, 0, failures.SIM_CONTACT(link=link + 1, where=_where(rollout, i),
+                                                      contacts=int(link_contacts[i].sum()),
+                                                      distance=links[i, link] * 1e3)))
     if np.any(too_close):
         i = int(np.argmax(too_close.any(axis=1)))
         link = int(np.argmax(too_close[i]))
@@ -191,12 +196,11 @@ def _first_failure(rollout, requirement, need, links, link_contacts, path_pos, p
         i = int(np.argmax(off))
         # No contact came first (it would be named instead): the servos lag behind a motion too fast
         # for them at this step time, which is the simulation's limit, not the method's.
-        candidates.append((i, 2, f"the servos could not follow the reference path at a step time of "
-                                 f"{rollout.step_time:g} s: the tool is {path_pos[i] * 1e3:.3f} mm, "
-                                 f"{math.degrees(path_ang[i]):.3f}° off it at {_where(rollout, i)} "
-                                 f"(allowed {PATH_POSITION_TOL * 1e3:g} mm, {math.degrees(PATH_ORIENTATION_TOL):g}°); "
-                                 f"try a longer step time, e.g. {2 * rollout.step_time:g} s"))
+        candidates.append((i, 2, failures.SIM_TRACKING(
+            step_time=rollout.step_time, position=path_pos[i] * 1e3, angle=math.degrees(path_ang[i]),
+            where=_where(rollout, i), position_tol=PATH_POSITION_TOL * 1e3,
+            angle_tol=math.degrees(PATH_ORIENTATION_TOL), longer=2 * rollout.step_time)))
     if not candidates:
         return None
-    i, _, text = min(candidates)
-    return i, text
+    i, _, failure = min(candidates, key=lambda c: c[:2])
+    return i, failure

@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from mjredund import results, simulate, trajectory
+    from mjredund import failures, results, simulate, trajectory
 
     if (args.path is None) == (args.executed is None):
         raise ParameterError("give a trajectory file TRAJ or --executed PATH.npz (one of them)")
@@ -83,9 +83,7 @@ def _run(args: argparse.Namespace) -> int:
         except simulate.Diverged as exc:  # the motion this path asks for blew MuJoCo up: the path's failure
             rollout = None
             if record["success"]:
-                record.update(success=False, failed_step=None,
-                              message=f"simulation: MuJoCo's state diverged along this path (warning "
-                                      f"{', '.join(exc.warnings)}); the servos cannot follow it")
+                results.fail_in_simulation(record, failures.SIM_DIVERGED(warnings=", ".join(exc.warnings)), None)
     record["source"] = str(source)
     progress(args.quiet, f"{record['method']}: done in {time.perf_counter() - t0:.2f} s: {record['message']}")
     print(summary_table([record]))

@@ -9,12 +9,14 @@ from typing import Any
 
 import numpy as np
 
+from mjredund.failures import Failure, FailureKind, step_prefix
 from mjredund.task import Problem
 
 
 @dataclass(frozen=True, eq=False)
 class Result:
-    """What a solver returns. On failure ``q`` holds the steps reached, k = 0 … failed_step − 1."""
+    """What a solver returns. On failure ``q`` holds the steps reached, k = 0 … failed_step − 1, and
+    ``failure_kind`` says what broke (None on success)."""
 
     method: str
     q: np.ndarray  # (k + 1, n) [rad], k = 0 first
@@ -24,6 +26,7 @@ class Result:
     step_times: np.ndarray  # (steps done,) [s]
     params: dict[str, Any]
     failed_step: int | None = None
+    failure_kind: FailureKind | None = None
 
     @property
     def solve_time(self) -> float:
@@ -36,7 +39,7 @@ class StepOutcome:
 
     q: np.ndarray
     iterations: int
-    failure: str | None = None
+    failure: Failure | None = None  # its sentence does not name the step: the walk does
 
 
 StepFn = Callable[[int, np.ndarray], StepOutcome]
@@ -59,12 +62,12 @@ def walk(problem: Problem, method: str, params: dict[str, Any], step: StepFn) ->
         iters.append(out.iterations)
         q = np.asarray(out.q, dtype=float)
         if out.failure is not None:
-            message = f"step {k}: {out.failure}"
+            failure = out.failure.prefixed(step_prefix(k))
         else:
             broken = problem.first_violation(np.stack([qs[-1], q]), first_step=k, partial=True)
-            message = None if broken is None else broken.message
-        if message is not None:
-            return Result(method, np.array(qs), False, message, np.array(iters), np.array(times), params,
-                          failed_step=k)
+            failure = None if broken is None else Failure(broken.kind, broken.message)
+        if failure is not None:
+            return Result(method, np.array(qs), False, failure.text, np.array(iters), np.array(times), params,
+                          failed_step=k, failure_kind=failure.kind)
         qs.append(q.copy())
     return Result(method, np.array(qs), True, "ok", np.array(iters), np.array(times), params)

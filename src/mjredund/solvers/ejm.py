@@ -59,6 +59,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjredund import chain_kernels as ck
+from mjredund import failures
 from mjredund.params import Params, choice, integer, number
 from mjredund.solvers.base import Result, StepOutcome, walk
 from mjredund.task import Problem
@@ -92,7 +93,7 @@ class EjmParams(Params):
 
 # Status of a compiled reference: done, a guard at or inside the obstacle, ε_d missed (transpose).
 DONE, INSIDE, MISSED = 0, 1, 2
-_INSIDE_FAILURE = "a guarded distance is ≤ 0: g = Σ 1/d is undefined"
+_INSIDE_FAILURE = failures.EJM_GUARD_INSIDE()
 
 
 def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result:
@@ -118,8 +119,7 @@ def solve(problem: Problem, params: EjmParams | None = None, rng=None) -> Result
             if status == INSIDE:
                 return StepOutcome(q, it, _INSIDE_FAILURE)
             if status == MISSED:
-                return StepOutcome(q, it, f"the transpose iteration missed ε_d after {full_its} iterations "
-                                          f"with f_c and {it - full_its} without")
+                return StepOutcome(q, it, failures.EJM_MISSED(full=full_its, rest=it - full_its))
             return StepOutcome(q, it)
     else:
         settings = (params.tol, params.step_tol, params.max_iterations, params.max_iteration_step,

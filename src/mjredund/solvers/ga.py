@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjredund import chain_kernels as ck
+from mjredund import failures
 from mjredund.errors import ParameterError
 from mjredund.params import Params, angles, flag, integer, number
 from mjredund.solvers import ga_operators as ops
@@ -235,8 +236,8 @@ def solve(problem: Problem, params: GAParams | None = None, rng: np.random.Gener
         b = int(np.argmin(last.rank))
         if last.violation[b] > 0:
             return StepOutcome(last.x[b], last.index,
-                               f"no individual satisfies the constraints after {last.index} generations; "
-                               f"the best breaks: {describe_violation(last.g[b], problem)}")
+                               failures.GA_STALL(generations=last.index,
+                                                 broken=describe_violation(last.g[b], problem)))
         return StepOutcome(last.x[b].copy(), last.index)
 
     record = params.record()

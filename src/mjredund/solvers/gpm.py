@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mjredund import chain_kernels as ck
+from mjredund import failures
 from mjredund.params import Params, choice, integer, number
 from mjredund.solvers.base import Result, StepOutcome, walk
 from mjredund.task import Problem
@@ -169,8 +170,7 @@ def solve_gpm(problem: Problem, criterion: int, gain, length: float, tol: float,
         q, it, low = reference_step(refs[k], q_prev, criterion, gain(k), length, tol, max_iterations,
                                     max_null_step, *chain)
         if it == 0:
-            return StepOutcome(q_prev, 0, f"guarded distance {low * 1e3:.2f} mm ≤ 0 at the start of "
-                                          f"the step: the criterion is undefined inside the obstacle")
+            return StepOutcome(q_prev, 0, failures.GPM_GUARD_INSIDE(distance=low * 1e3))
         return StepOutcome(q, it)
 
     return walk(problem, method, params, step)

@@ -43,7 +43,7 @@ import mujoco
 import numpy as np
 import qpsolvers
 
-from mjredund import kinematics
+from mjredund import failures, kinematics
 from mjredund.errors import ModelError, ParameterError
 from mjredund.model import Arm
 from mjredund.params import Params, choice, integer, number
@@ -165,10 +165,10 @@ def solve(problem: Problem, params: MinkParams | None = None, rng=None) -> Resul
                 v = mink.solve_ik(config, [frame, posture], params.dt, params.solver, damping=params.damping,
                                   limits=limits)
             except mink.NoSolutionFound:
-                return StepOutcome(q.copy(), it + 1, f"the QP solver {params.solver} found no solution")
+                return StepOutcome(q.copy(), it + 1, failures.MINK_NO_SOLUTION(solver=params.solver))
             config.integrate_inplace(v, params.dt)
         return StepOutcome(config.q[qadr].copy(), params.max_iterations,
-                           f"the pose is not within ε_d after {params.max_iterations} iterations")
+                           failures.MINK_MISSED(iterations=params.max_iterations))
 
     return walk(problem, "mink", params.record(), step)
 

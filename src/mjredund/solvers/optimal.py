@@ -32,8 +32,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from mjredund import chain_kernels as ck
-from mjredund import clearance, selfmotion
+from mjredund import clearance, failures, selfmotion
 from mjredund.errors import ParameterError
+from mjredund.failures import FailureKind
 from mjredund.params import Params, flag, integer, number
 from mjredund.solvers.base import Result
 from mjredund.task import MAX_JOINT_STEP, Problem, wrap_angle
@@ -90,6 +91,7 @@ class Plan:
     passes: int  # tube programmes run by the refinement
     failed_step: int | None = None
     message: str = "ok"
+    failure_kind: FailureKind | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -236,17 +238,15 @@ def plan(problem: Problem, params: OptimalParams | None = None) -> Plan:
     theta1, elbow, grid_cost, failed = _grid_programme(problem, task, params)
     path = _path(problem, theta1, elbow)
     if failed is not None:
-        return Plan(path, grid_cost, grid_cost, 0, failed,
-                    f"step {failed}: no configuration meets the pose with {_requirement(problem)} within "
-                    f"{math.degrees(MAX_JOINT_STEP):g}° per joint of any path that reaches step {failed - 1} "
-                    f"(θ1 grid {params.grid})")
+        return _failed(path, grid_cost, grid_cost, 0, failed, failures.OPTIMUM_DEAD_END(
+            requirement=_requirement(problem), limit=math.degrees(MAX_JOINT_STEP), reached=failed - 1,
+            grid=params.grid))
     tool = clearance.link_distances(problem.arm, path[1:])[:, -1]  # the same for any path: the pose fixes it
     allowance = problem.requirement.tool_allowance
     if np.any(tool < allowance):
         k = int(np.argmax(tool < allowance)) + 1
-        return Plan(path[:k], _cost(path[:k]), grid_cost, 0, k,
-                    f"step {k}: the pose puts the tool {-tool[k - 1] * 1e3:.2f} mm into the obstacle "
-                    f"(at most {-allowance * 1e3:g} mm)")
+        return _failed(path[:k], _cost(path[:k]), grid_cost, 0, k,
+                       failures.OPTIMUM_TOOL(depth=-tool[k - 1] * 1e3, allowed=-allowance * 1e3))
     passes = 0
     cost = grid_cost
     spacing = math.pi / params.grid  # the first tube: half the grid spacing
@@ -266,11 +266,14 @@ def plan(problem: Problem, params: OptimalParams | None = None) -> Plan:
     out = (path[1:] < low) | (path[1:] > high)  # only a range of a full turn or more, not modelled
     if out.any():
         k, j = (int(v) for v in np.argwhere(out)[0])
-        return Plan(path[:k + 1], _cost(path[:k + 1]), grid_cost, passes, k + 1,
-                    f"step {k + 1}: the least-displacement path takes joint {j + 1} out of its range "
-                    f"[{low[j]:.4g}, {high[j]:.4g}] rad; the programme models only ranges narrower than a "
-                    f"full turn")
+        return _failed(path[:k + 1], _cost(path[:k + 1]), grid_cost, passes, k + 1,
+                       failures.OPTIMUM_RANGE(joint=j + 1, low=low[j], high=high[j]))
     return Plan(path, cost, grid_cost, passes)
+
+
+def _failed(q, cost, grid_cost, passes, step: int, failure: failures.Failure) -> Plan:
+    """The plan that stops at ``step`` for ``failure``, its message naming the step."""
+    return Plan(q, cost, grid_cost, passes, step, failures.step_prefix(step) + failure.text, failure.kind)
 
 
 _kernel_loaded = False
@@ -302,7 +305,7 @@ def solve(problem: Problem, params: OptimalParams | None = None, rng: np.random.
     times = np.full(steps_done, elapsed / max(steps_done, 1))
     iterations = np.full(steps_done, 1 + out.passes)
     return Result("optimal", out.q, out.failed_step is None, out.message, iterations, times,
-                  params.record(), failed_step=out.failed_step)
+                  params.record(), failed_step=out.failed_step, failure_kind=out.failure_kind)
 
 
 # --- compiled inner loops: the programme (the closed forms it evaluates are in chain_kernels) ---------
