@@ -17,17 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from mjredund import report, resultsdb
+from mjredund import failures, report, resultsdb
 
 TASKS = 100
-MESSAGES = (  # one failure sentence per cause, as the task contract words them
-    "step 17: link 2 is 3.10 mm from the obstacle, needs ≥ 10 mm",
-    "step 33: no individual satisfies the constraints after 100 generations",
-    "step 3: pose error (1.200 mm, 0.100 mm, 0.010°) exceeds ε_d",
-    "step 61: a joint jumps 14.2° (at most 10° between references)",
-    "step 44: joint 2 leaves its range [-3.1, 3.1] rad (3.2 rad)",
-    "simulation: link 2 clearance 8.10 mm at t = 1.200 s (step 12), needs ≥ 9.5 mm (links mode)",
-)
+# One failure per cause, by the code's wording: (kind, message).
+MESSAGES = tuple((w.kind.value, "step 17: " + w(**{name: 1 for name, _ in w.fields()}).text) for w in (
+    failures.LINK_CLEARANCE, failures.GA_STALL, failures.POSE, failures.JUMP, failures.RANGE, failures.SIM_CLEARANCE))
 
 
 def _plan(runs: int):
@@ -66,20 +61,20 @@ def build(path: Path, runs: int, seed: int = 0) -> int:
                 for i, (method, s, params) in enumerate(plan):
                     if method == "optimal" and optimum is None:
                         continue
-                    status, message = "ok", "ok"
+                    status, kind, message = "ok", None, "ok"
                     if fail[i] and method != "optimal":
                         status = ("failed",) * len(MESSAGES) + ("error", "timeout")
                         status = status[cause[i]]
-                        message = MESSAGES[cause[i]] if cause[i] < len(MESSAGES) else None
+                        kind, message = MESSAGES[cause[i]] if cause[i] < len(MESSAGES) else (status, None)
                     p = json.dumps(params, sort_keys=True)
                     key = hashlib.sha256(f"{task_id}{method}{mode}{s}{p}".encode()).hexdigest()
                     total = base * (1 + gap[method] * (1 + 0.3 * noise[i]) ** 2)
                     st = step[method] * times[i]
-                    rows.append((key, task_id, method, mode, s, p, status, int(status == "ok"), message, total,
-                                 st, st * 2, "0.1.0", "2026-01-01T00:00:00Z"))
+                    rows.append((key, task_id, method, mode, s, p, status, int(status == "ok"), message, kind,
+                                 total, st, st * 2, "0.1.0", "2026-01-01T00:00:00Z"))
         con.executemany("INSERT INTO runs (run_key, task_id, method, mode, seed, params, status, success, message, "
-                        "total_joint_displacement, step_time_median, step_time_p95, version, started_at) "
-                        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", rows)
+                        "failure_kind, total_joint_displacement, step_time_median, step_time_p95, version, "
+                        "started_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", rows)
     con.close()
     return len(rows)
 

@@ -1,7 +1,8 @@
 """A small results database of synthetic but plausible runs (seeded), for the report's tests.
 
-Every failed run carries a message in the task contract's wording of one cause, and the cause it was
-made for is returned beside it, so that a test can count causes without the report's classifier.
+Every failed run carries a failure kind and a message made by the code's own wording of it
+(:data:`mjredund.failures.WORDINGS`, or the status error / timeout), and the cause it was made for is
+returned beside it, so that a test can count causes without the report's SQL.
 """
 
 from __future__ import annotations
@@ -13,33 +14,31 @@ from pathlib import Path
 
 import numpy as np
 
-from mjredund import resultsdb
+from mjredund import failures, report, resultsdb
+from mjredund.failures import FailureKind
 
-# (cause the run was made for, status, message): the wordings of the solvers, the record and the CLI.
-FAILURES = (
-    ("entered the obstacle", "failed", "step 17: link 2 is 3.10 mm from the obstacle, needs ≥ 10 mm"),
-    ("entered the obstacle", "failed", "step 8: CCP 1 is 12.40 mm from the obstacle, needs ≥ 15 mm"),
-    ("entered the obstacle", "failed", "step 21: link 3 touches the obstacle (-0.10 mm)"),
-    ("entered the obstacle", "failed", "step 30: a guarded distance is ≤ 0: g = Σ 1/d is undefined"),
-    ("entered the obstacle", "failed", "step 50: the pose puts the tool 0.70 mm into the obstacle (at most 0.5 mm)"),
-    ("entered the obstacle", "failed", "step 40: the tool is 0.80 mm inside the obstacle (at most 0.5 mm)"),
-    ("entered the obstacle", "failed", "step 5: guarded distance -0.20 mm ≤ 0 at the start of the step: the "
-                                      "criterion is undefined inside the obstacle"),
-    ("no feasible step / dead end", "failed", "step 33: no individual satisfies the constraints after 100 "
-                                             "generations"),
-    ("no feasible step / dead end", "failed", "step 12: no configuration meets the pose and the ccp clearance "
-                                             "within 10° per joint of any path that reaches step 11 (θ1 grid 720)"),
-    ("ε_d missed", "failed", "step 3: pose error (1.200 mm, 0.100 mm, 0.010°) exceeds ε_d"),
-    ("ε_d missed", "failed", "step 9: the transpose iteration missed ε_d after 50 iterations with f_c and 20 "
-                            "without"),
-    ("the 10° rule", "failed", "step 61: a joint jumps 14.2° (at most 10° between references)"),
-    ("joint range", "failed", "step 44: joint 2 leaves its range [-3.1, 3.1] rad (3.2 rad)"),
-    ("no feasible step / dead end", "failed", "only 80 of 120 steps were solved"),
-    ("tracking in simulation", "failed", "simulation: link 2 clearance 8.10 mm at t = 1.200 s (step 12), "
-                                        "needs ≥ 9.5 mm (links mode)"),
-    ("error", "error", None),
-    ("timeout", "timeout", None),
-)
+# Values for a wording's fields that read as the code would fill them; any other field is a number.
+_SAMPLE = {"need": "≥ 10 mm", "where": "t = 1.200 s (step 12)", "mode": "links", "solver": "daqp",
+           "requirement": "every CCP 15 mm and links 1-3 0.05 mm clear of the obstacle",
+           "broken": "pose outside ε_d (|e| = 1.200 mm, 0.100 mm, 0.010°)", "warnings": "mjWARN_BADQACC"}
+
+
+def message_of(wording: failures.Wording, step: int = 17) -> str:
+    """A failed record's message in ``wording``, with the prefix the record gives that kind."""
+    text = wording(**{name: _SAMPLE.get(name, 3.1 if spec[-1:] in ("f", "g") else 2)
+                      for name, spec in wording.fields()}).text
+    if wording.kind in failures.SIMULATION_KINDS:
+        return failures.SIMULATION_PREFIX + text  # the executed motion names its time and step inside
+    if wording.kind is FailureKind.INCOMPLETE:
+        return text
+    return failures.step_prefix(step) + text
+
+
+# (cause the run was made for, status, failure kind, message): every wording of the code, and the
+# statuses of a case that did not finish.
+FAILURES = tuple(
+    [(report.CAUSE_OF[w.kind], "failed", w.kind.value, message_of(w, 5 + i)) for i, w in enumerate(failures.WORDINGS)]
+    + [(report.CAUSE_OF[k], k.value, k.value, None) for k in (FailureKind.ERROR, FailureKind.TIMEOUT)])
 
 # name, suite, optimum ccp, optimum links (None: unknown), and how hard it is (failure probability).
 TASKS = (
@@ -92,9 +91,10 @@ def _plan(optimum_known: bool):
 def _insert(con, rng, causes, task_id, task, mode, method, seed, params, base, hard) -> dict:
     failed = rng.random() < (hard if method != "optimal" else 0.0)
     if failed:
-        cause, status, message = next(causes)
+        cause, status, kind, message = next(causes)
     else:
-        cause, status, message = None, "ok", "ok"
+        cause, status, kind, message = None, "ok", None, "ok"
+    simulated = kind is not None and FailureKind(kind) in failures.SIMULATION_KINDS
     total = base * (1 + _GAP[method] * (1 + 0.3 * rng.standard_normal()) ** 2 * (method != "optimal"))
     if failed:
         total *= rng.uniform(0.1, 0.9)  # a failed run stops part way
@@ -102,11 +102,12 @@ def _insert(con, rng, causes, task_id, task, mode, method, seed, params, base, h
     row = {
         "run_key": hashlib.sha256(json.dumps([task_id, method, mode, seed, params]).encode()).hexdigest(),
         "task_id": task_id, "method": method, "mode": mode, "seed": seed, "params": json.dumps(params),
-        "status": status, "success": int(status == "ok"), "message": message,
+        "status": status, "success": int(status == "ok"), "message": message, "failure_kind": kind,
         "total_joint_displacement": None if status in ("error", "timeout") else float(total),
         "step_time_median": None if status in ("error", "timeout") else float(step_median),
         "step_time_p95": None if status in ("error", "timeout") else float(step_median * rng.uniform(1.2, 3)),
-        "sim_ok": None if status in ("error", "timeout") else int(cause != "tracking in simulation"),
+        "sim_ok": None if status in ("error", "timeout") else int(not simulated),
+        "sim_failure_kind": kind if simulated else None,
         "error": "RuntimeError: lost the path" if status == "error" else None,
         "version": "0.1.0", "started_at": "2026-01-01T00:00:00Z",
     }

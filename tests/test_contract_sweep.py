@@ -421,7 +421,7 @@ def foreign(path: Path, wal: bool) -> bytes:
     con.execute("CREATE TABLE tasks (a)")
     con.execute("CREATE TABLE runs (b)")
     con.execute("INSERT INTO runs VALUES (42)")
-    con.execute("PRAGMA user_version = 1")
+    con.execute(f"PRAGMA user_version = {resultsdb.SCHEMA_VERSION}")
     con.commit()
     con.close()
     assert sidecars(path) == []

@@ -14,7 +14,8 @@ import pytest
 from report_db import FAILURES, TASKS, make_db
 from scipy.stats import binomtest
 
-from mjredund import report, resultsdb
+from mjredund import failures, report, resultsdb
+from mjredund.failures import FailureKind
 from mjredund.report_cli import main
 
 CAUSE_HEADERS = [c for c in report.CAUSES if c != report.OTHER]
@@ -187,20 +188,54 @@ def markdown_tables(text: str) -> dict[str, tuple[list[str], list[list[str]]]]:
 # ---------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("cause", "status", "message"), FAILURES)
-def test_failure_causes_from_the_contract_wording(cause, status, message):
-    assert report.failure_cause(status, message, 1) == cause
+@pytest.mark.parametrize(("cause", "status", "kind", "message"), FAILURES)
+def test_failure_causes_from_the_kind(cause, status, kind, message):
+    assert report.failure_cause(kind) == cause
 
 
-def test_failure_cause_edges():
-    assert report.failure_cause("ok", "ok", 1) is None
-    assert report.failure_cause("timeout", "step 3: a joint would jump 12°", None) == report.TIMEOUT
-    assert report.failure_cause("failed", "something new", 0) == report.SIMULATION  # by sim_ok alone
-    assert report.failure_cause("failed", "something new", 1) == report.OTHER
-    assert report.failure_cause("failed", None, None) == report.OTHER
-    # The optimum's dead end names the 10° bound; it is no jump.
-    assert report.failure_cause("failed", "step 4: no configuration meets the pose within 10° per joint",
-                                1) == report.NO_STEP
+def test_every_kind_has_a_cause_and_an_unknown_one_is_other():
+    assert set(report.CAUSE_OF) == set(FailureKind)
+    assert set(report.CAUSE_OF.values()) == set(report.CAUSES) - {report.OTHER}
+    assert {k for k, c in report.CAUSE_OF.items() if c == report.SIMULATION} == failures.SIMULATION_KINDS
+    assert report.failure_cause(None) is None
+    assert report.failure_cause("a kind of a later version") == report.OTHER
+
+
+def test_the_causes_come_from_the_kind_not_the_message(tmp_path):
+    """Rows whose messages name another cause (the words the report once searched for) are counted by their
+    failure_kind: a dead end that names the 10° bound, a jump whose message says "touches"."""
+    make_db(tmp_path / "runs.db")
+    con = sqlite3.connect(tmp_path / "runs.db")
+    with con:
+        con.execute("DELETE FROM runs WHERE method != 'ejm' OR mode != 'ccp'")
+        keys = [r[0] for r in con.execute("SELECT run_key FROM runs ORDER BY run_key")]
+        assert len(keys) >= 3
+        rows = [("failed", "jump", "step 3: link 2 touches the obstacle (-0.10 mm)", keys[0]),
+                ("failed", "dead_end", "step 4: a joint jumps 14.2° (at most 10° between references)", keys[1]),
+                ("timeout", "timeout", "step 5: pose error (1.200 mm, 0.100 mm, 0.010°) exceeds ε_d", keys[2])]
+        con.executemany("UPDATE runs SET status = ?, success = 0, failure_kind = ?, message = ? WHERE run_key = ?",
+                        rows)
+        con.execute("UPDATE runs SET status = 'ok', success = 1, failure_kind = NULL, message = 'ok' "
+                    "WHERE run_key NOT IN (?, ?, ?)", keys[:3])
+    con.close()
+    con = resultsdb.open_existing(tmp_path / "runs.db")
+    try:
+        (row,) = report.collect(con, "runs.db").summary
+    finally:
+        con.close()
+    assert {c: n for c, n in row["causes"].items() if n} == {report.JUMP: 1, report.NO_STEP: 1, report.TIMEOUT: 1}
+
+
+def test_a_failed_row_needs_a_kind_and_a_successful_one_none(tmp_path):
+    make_db(tmp_path / "runs.db")
+    con = sqlite3.connect(tmp_path / "runs.db")
+    try:
+        for sql in ("UPDATE runs SET failure_kind = NULL WHERE status = 'failed'",
+                    "UPDATE runs SET failure_kind = 'pose' WHERE status = 'ok'"):
+            with pytest.raises(sqlite3.IntegrityError, match="CHECK"):
+                con.execute(sql)
+    finally:
+        con.close()
 
 
 def test_wilson_interval_against_known_and_independent_values():
@@ -316,7 +351,7 @@ def test_other_schema_version(tmp_path, capsys):
     con.execute(f"PRAGMA user_version = {resultsdb.SCHEMA_VERSION + 1}")
     con.close()
     err = _refused([str(tmp_path / "old.db"), "--out", str(tmp_path / "out")], capsys, tmp_path / "out")
-    assert "schema version" in err
+    assert f"schema version {resultsdb.SCHEMA_VERSION + 1}," in err and "update mjredund" in err
 
 
 def test_not_a_database(tmp_path, capsys):
@@ -363,6 +398,7 @@ def test_a_database_of_one_errored_run_still_reports(tmp_path):
     con = sqlite3.connect(tmp_path / "runs.db")
     with con:
         con.execute("DELETE FROM runs WHERE rowid != (SELECT min(rowid) FROM runs WHERE status = 'error')")
+        con.execute("UPDATE runs SET seed = NULL")  # whichever method it was, a deterministic one's run
     con.close()
     assert main([str(tmp_path / "runs.db"), "--out", str(tmp_path / "out"), "--quiet"]) == 0
     shown = markdown_tables((tmp_path / "out" / "report.md").read_text())
@@ -377,7 +413,9 @@ def test_the_failure_classification_names_each_cause_once(built):
     causes = [r[0] for r in rows]
     assert sorted(causes) == sorted(report.CAUSES)  # each once, tracking in simulation too
     rule = rows[causes.index(report.SIMULATION)][1]
-    assert "simulation:" in rule and "sim_ok = 0" in rule  # both ways a run gets that cause
+    assert all(f"{k.value}: {k.meaning}" in rule for k in failures.SIMULATION_KINDS)
+    named = " ".join(r[1] for r in rows)
+    assert all(named.count(f"{k.value}: ") == 1 for k in FailureKind)  # each kind in one cause
 
 
 def _collected(tmp_path):

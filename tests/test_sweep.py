@@ -89,11 +89,12 @@ def test_local_workers_give_the_same_rows_and_record_broken_cases(suite_file, se
     assert rows(db, "method IN ('gpm-rpf', 'ga')") == rows(serial_db, "mode = 'ccp'")
     assert tasks_table(db) == tasks_table(serial_db)
     con = sqlite3.connect(db)
-    status = dict(con.execute("SELECT method, group_concat(DISTINCT status) FROM runs "
+    status = dict(con.execute("SELECT method, group_concat(DISTINCT status || ' ' || failure_kind) FROM runs "
                               "WHERE method LIKE 'test-%' GROUP BY method"))
     errors = dict(con.execute("SELECT method, error FROM runs WHERE method LIKE 'test-%'"))
     con.close()
-    assert status == {"test-raise": "error", "test-crash": "error", "test-slow": "timeout"}
+    # A case that did not finish has its status as its failure kind.
+    assert status == {"test-raise": "error error", "test-crash": "error error", "test-slow": "timeout timeout"}
     assert "RuntimeError: injected failure" in errors["test-raise"]
     assert "died (exit code 3)" in errors["test-crash"]
     # Each broken case once per task: none lost, none written twice.
@@ -192,7 +193,7 @@ def test_a_row_equals_the_run_json_of_the_same_case(serial_db, tmp_path):
     assert rc == (0 if record["success"] else 1)
     assert json.loads(row["joint_references"]) == record["joint_references"]
     for key in ("total_joint_displacement", "max_position_error", "max_orientation_error", "min_ccp_clearance",
-                "min_link_clearance", "message"):
+                "min_link_clearance", "message", "failure_kind"):
         assert row[key] == record[key], key
     assert row["success"] == int(record["success"])
 
@@ -242,6 +243,22 @@ def test_a_database_of_another_schema_is_refused_untouched(suite_file, tmp_path,
     before = db.read_bytes()
     assert sweep_cli.main(["--tasks", str(suite_file), "--db", str(db), *SWEEP]) == 2
     assert "schema version" in capsys.readouterr().err
+    assert db.read_bytes() == before
+
+
+def test_a_database_of_the_schema_before_failure_kinds_is_refused_untouched(suite_file, tmp_path, capsys):
+    db = tmp_path / "v1.sqlite"
+    con = sqlite3.connect(db)
+    con.execute("CREATE TABLE runs (run_key TEXT, message TEXT)")
+    con.execute("CREATE TABLE tasks (task_id TEXT)")
+    con.execute("PRAGMA user_version = 1")
+    con.commit()
+    con.close()
+    before = db.read_bytes()
+    assert sweep_cli.main(["--tasks", str(suite_file), "--db", str(db), *SWEEP]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "schema version 1, this version reads 2" in err
+    assert "no failure kinds: sweep again into a new --db file" in err
     assert db.read_bytes() == before
 
 

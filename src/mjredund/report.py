@@ -19,31 +19,31 @@ from typing import Any
 import numpy as np
 
 from mjredund.errors import MjRedundError
+from mjredund.failures import FailureKind
 from mjredund.table import markdown_table, markdown_text
 
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile: two-sided 95 %
 
-# Why a run failed, decided on its status and the message of the requirement it broke (the task
-# contract's wording, e.g. "step 17: link 2 is 3.10 mm from the obstacle, needs ≥ 10 mm"). The rules are
-# tried in this order and the first match wins, so a message naming two things gets the more specific
-# cause: "simulation: …" (the references passed, the executed motion did not) before the reference-level
-# keywords; a guarded distance ≤ 0 (GPM's and EJM's criteria are undefined there: a CCP or link already
-# in the obstacle) as entered the obstacle, before "undefined"; and "no configuration meets … within 10°
-# per joint" (the optimum found no step) before the 10° rule. Keywords match the lower-cased message.
+# Why a run failed: its failure kind (the runs table's failure_kind, mjredund.failures), grouped.
 ENTERED, NO_STEP, EPS_D, JUMP, RANGE, SIMULATION, ERROR, TIMEOUT, OTHER = (
     "entered the obstacle", "no feasible step / dead end", "ε_d missed", "the 10° rule", "joint range",
     "tracking in simulation", "error", "timeout", "other")
-CAUSE_KEYWORDS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    (SIMULATION, ("simulation:",)),
-    (ENTERED, ("from the obstacle", "touches", "inside the obstacle", "into the obstacle", "guarded distance")),
-    (NO_STEP, ("no individual satisfies", "no configuration meets", "dead end", "undefined",
-               "steps were solved")),
-    (EPS_D, ("exceeds ε_d", "ε_d")),
-    (JUMP, ("jump", "10°")),
-    (RANGE, ("leaves its range",)),
-)
-# Display order; status error / timeout are causes by status, whatever the message; a failed run that
-# matches no keyword but whose simulation failed (sim_ok = 0) is a tracking failure, else "other".
+K = FailureKind
+CAUSE_OF: dict[FailureKind, str] = {
+    # A guarded distance ≤ 0 (GPM's and EJM's criteria are undefined there) is a guard already inside.
+    K.CCP_CLEARANCE: ENTERED, K.LINK_CLEARANCE: ENTERED, K.LINK_CONTACT: ENTERED, K.TOOL: ENTERED,
+    K.GUARD_INSIDE: ENTERED,
+    K.NO_FEASIBLE_INDIVIDUAL: NO_STEP, K.DEAD_END: NO_STEP, K.NO_SOLUTION: NO_STEP, K.INCOMPLETE: NO_STEP,
+    K.POSE: EPS_D, K.NOT_CONVERGED: EPS_D,
+    K.JUMP: JUMP,
+    K.RANGE: RANGE,
+    # The references passed, the executed motion did not.
+    K.SIM_CONTACT: SIMULATION, K.SIM_CLEARANCE: SIMULATION, K.SIM_TRACKING: SIMULATION,
+    K.SIM_DIVERGED: SIMULATION,
+    K.ERROR: ERROR, K.TIMEOUT: TIMEOUT,
+}
+del K
+# Display order; a failure_kind the table does not hold (not this version's) is "other".
 CAUSES = (ENTERED, NO_STEP, EPS_D, JUMP, RANGE, SIMULATION, ERROR, TIMEOUT, OTHER)
 
 METHOD_ORDER = ("gpm-mxdc", "gpm-rpf", "ejm", "ga", "optimal")  # the paper's order, then the optimum
@@ -51,27 +51,25 @@ MODE_ORDER = ("ccp", "links")
 SEEDS_TASKS_SHOWN = 12  # tasks in the over-seeds figure (those with the most seeds); the table has all
 
 
-def cause_sql(status: str = "status", message: str = "message", sim_ok: str = "sim_ok") -> str:
-    """The SQL expression of a run's failure cause (NULL for status ok), from :data:`CAUSE_KEYWORDS`."""
-    msg = f"lower(coalesce({message}, ''))"
-    whens = [f"WHEN {status} = 'ok' THEN NULL", f"WHEN {status} = 'error' THEN '{ERROR}'",
-             f"WHEN {status} = 'timeout' THEN '{TIMEOUT}'"]
-    for cause, words in CAUSE_KEYWORDS:
-        assert all("'" not in w for w in words + (cause,))  # the literals are spliced into SQL
-        whens.append(f"WHEN {' OR '.join(f'instr({msg}, {_sql_str(w)}) > 0' for w in words)} THEN '{cause}'")
-    whens.append(f"WHEN {sim_ok} = 0 THEN '{SIMULATION}'")
-    return f"CASE {' '.join(whens)} ELSE '{OTHER}' END"
+def cause_sql(kind: str = "failure_kind") -> str:
+    """The SQL expression of a run's failure cause from its failure kind ``kind`` (NULL, as for status ok:
+    NULL), by :data:`CAUSE_OF`."""
+    whens = [f"WHEN {kind} IS NULL THEN NULL"]
+    for cause in CAUSES:
+        if kinds := [k for k, c in CAUSE_OF.items() if c == cause]:
+            whens.append(f"WHEN {kind} IN ({', '.join(_sql_str(k.value) for k in kinds)}) THEN {_sql_str(cause)}")
+    return f"CASE {' '.join(whens)} ELSE {_sql_str(OTHER)} END"
 
 
 def _sql_str(text: str) -> str:
     return "'" + text.replace("'", "''") + "'"
 
 
-def failure_cause(status: str, message: str | None, sim_ok: int | None = None) -> str | None:
-    """The failure cause of one run (None for status ok), by the same SQL expression as the report."""
+def failure_cause(kind: str | None) -> str | None:
+    """The failure cause of a run of failure kind ``kind`` (None: it succeeded), by the report's SQL."""
     con = sqlite3.connect(":memory:")
     try:
-        return con.execute(f"SELECT {cause_sql('?1', '?2', '?3')}", (status, message, sim_ok)).fetchone()[0]
+        return con.execute(f"SELECT {cause_sql('?1')}", (None if kind is None else str(kind),)).fetchone()[0]
     finally:
         con.close()
 
@@ -419,12 +417,11 @@ def _slug(text: str) -> str:
 
 
 def causes_table() -> Table:
-    """One row per cause: tracking in simulation, decided by its keyword or by the fallback on sim_ok, says both."""
-    fallback = {SIMULATION: "; or no other keyword matches and the simulation failed (sim_ok = 0)"}
-    rows = [[c, ", ".join(f"“{w}”" for w in words) + fallback.get(c, "")] for c, words in CAUSE_KEYWORDS]
-    rows += [[ERROR, "status error (an exception)"], [TIMEOUT, "status timeout"],
-             [OTHER, "a failed run matching none of the above"]]
-    return Table("causes", ["cause", "message contains (first rule that matches wins)"], rows)
+    """One row per cause: the failure kinds it holds, each with what it means."""
+    rows = [[c, "; ".join(f"{k.value}: {k.meaning}" for k, cc in CAUSE_OF.items() if cc == c)] for c in CAUSES
+            if c != OTHER]
+    rows.append([OTHER, "a failure kind none of the above names (written by another mjredund version)"])
+    return Table("causes", ["cause", "failure kinds (failure_kind: what it means)"], rows)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -443,7 +440,7 @@ def sections(data: ReportData) -> list[Section]:
     """The page's sections in order, each with its prose, tables and figure files."""
     out = [Section("Success", "Runs per method and clearance mode, the share that met every requirement "
                    "with its 95 % Wilson interval, and the failures grouped by cause (the table at the end "
-                   "says how a message is classified).",
+                   "says which failure kinds each cause holds).",
                    [("", summary_table(data))], [("outcome.png", "stacked bars of outcomes per method")])]
     gap_text = ("A successful run's total joint displacement Σ|Δθ| divided by the task's optimum in that mode "
                 "where it is known, otherwise by the least total any method reached on that task.")
@@ -479,8 +476,9 @@ def sections(data: ReportData) -> list[Section]:
                            [(sweep_png(s), f"{s['method']} against {s['key']}") for s in data.sweeps]))
     else:
         out.append(Section("Swept parameters", "No parameter takes more than one value for any method.", [], []))
-    out.append(Section("How failures are classified", "From the run's status and the message of the first "
-                       "requirement it broke.", [("", causes_table())], []))
+    out.append(Section("How failures are classified", "By the run's failure kind (the column failure_kind): "
+                       "the first requirement it broke, or its status error or timeout.",
+                       [("", causes_table())], []))
     return out
 
 

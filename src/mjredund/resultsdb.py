@@ -14,13 +14,15 @@ from pathlib import Path
 
 from mjredund.errors import MjRedundError
 
-SCHEMA_VERSION = 1
+# 2: runs.failure_kind and runs.sim_failure_kind (the names of mjredund.failures.FailureKind).
+SCHEMA_VERSION = 2
 
 # Figures of the result record stored as columns, in the record's units; with --sim also SIM_COLUMNS.
 RUN_FIGURES = (
     ("success", "INTEGER"),
     ("message", "TEXT"),
     ("failed_step", "INTEGER"),
+    ("failure_kind", "TEXT"),
     ("total_joint_displacement", "REAL"),
     ("max_position_error", "REAL"),
     ("max_orientation_error", "REAL"),
@@ -40,6 +42,7 @@ SIM_COLUMNS = (
     ("sim_realtime_factor", "REAL"),
     ("sim_ok", "INTEGER"),
     ("sim_message", "TEXT"),
+    ("sim_failure_kind", "TEXT"),
 )
 STATUSES = ("ok", "failed", "error", "timeout")
 
@@ -69,11 +72,21 @@ CREATE TABLE IF NOT EXISTS runs (
   host TEXT,
   version TEXT NOT NULL,
   started_at TEXT NOT NULL,          -- ISO 8601, UTC
-  wall_s REAL
+  wall_s REAL,
+  CHECK ((status = 'ok') = (failure_kind IS NULL))  -- every failure has a kind, error and timeout too
 );
 CREATE INDEX IF NOT EXISTS runs_by_method ON runs (method, mode);
 CREATE INDEX IF NOT EXISTS runs_by_task ON runs (task_id);
 """
+
+
+def _what_to_do(version: int) -> str:
+    """What to do with a database of schema ``version``, not ours. An older one kept each failure's message
+    only: its kinds are not guessed from the messages, whose wording has changed between versions, but
+    made by running the cases again."""
+    if version > SCHEMA_VERSION:
+        return "it was written by a newer mjredund: update mjredund to read it"
+    return "it has no failure kinds: sweep again into a new --db file (the same command, another path)"
 
 
 _SIDECARS = ("-wal", "-shm")  # SQLite's files beside a WAL database while it is open
@@ -106,7 +119,7 @@ def _kind(con: sqlite3.Connection, path: Path) -> str:
         raise MjRedundError(f"{path}: not a results database (no tasks and runs tables)")
     if version != SCHEMA_VERSION:
         raise MjRedundError(f"{path}: results database of schema version {version}, this version reads "
-                            f"{SCHEMA_VERSION}")
+                            f"{SCHEMA_VERSION}; {_what_to_do(version)}")
     for table, columns in _columns().items():
         if missing := sorted(columns - have[table]):
             raise MjRedundError(f"{path}: not a results database (its table {table} has no column "

@@ -42,6 +42,7 @@ import numpy as np
 from mjredund import resultsdb
 from mjredund.cli_support import one_line
 from mjredund.errors import MjRedundError
+from mjredund.failures import STATUS_KINDS
 from mjredund.task import CLEARANCE_MODES
 
 try:
@@ -197,10 +198,9 @@ def figures_of(record: dict[str, Any]) -> dict[str, Any]:
     })
     sim = record.get("sim")
     if sim is not None:
-        for key in ("max_position_error", "max_orientation_error", "min_link_clearance", "min_tool_clearance",
-                    "contacts", "realtime_factor", "ok", "message"):
-            value = sim[key]
-            row[f"sim_{key}"] = int(value) if isinstance(value, bool) else value
+        for column, _ in resultsdb.SIM_COLUMNS:
+            value = sim[column.removeprefix("sim_")]
+            row[column] = int(value) if isinstance(value, bool) else value
     return row
 
 
@@ -623,6 +623,13 @@ _INSERT = (f"INSERT OR IGNORE INTO runs ({', '.join(_RUN_COLUMNS)}) "
            f"VALUES ({', '.join('?' for _ in _RUN_COLUMNS)})")
 
 
+def _values(row: dict[str, Any]) -> list:
+    """The insert's values of ``row``; a case that did not finish (status error, timeout) has no record,
+    and its status is its failure kind."""
+    kind = row["status"] if row["status"] in STATUS_KINDS else row.get("failure_kind")
+    return [kind if c == "failure_kind" else row.get(c) for c in _RUN_COLUMNS]
+
+
 def _job(case: Case, task, simulate: bool, step_time: float) -> dict[str, Any]:
     return {"kind": "case", "task_id": task.task_id, "name": task.name, "model": task.model,
             "method": case.method, "mode": case.mode, "seed": case.seed, "params": case.params,
@@ -701,7 +708,7 @@ def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate
                 row = {"run_key": key, "task_id": case.task_id, "method": case.method, "mode": case.mode,
                        "seed": case.seed, "params": case.params, "version": VERSION, **out}
                 with con:
-                    con.execute(_INSERT, [row.get(c) for c in _RUN_COLUMNS])
+                    con.execute(_INSERT, _values(row))
                 written[row["status"]] += 1
                 bar.update(written)
                 if on_row is not None:
