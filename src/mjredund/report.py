@@ -571,7 +571,7 @@ def render_markdown(data: ReportData, secs: list[Section]) -> str:
 
 def write_report(data: ReportData, out: str | Path, progress: Callable[[str], None] = lambda _: None) -> Path:
     """Write ``out/index.html``, ``out/report.md`` and the figures beside them; returns the page's path."""
-    from mjredund.render import write_atomically
+    from mjredund.files import write_atomically
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

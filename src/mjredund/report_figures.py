@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from matplotlib.ticker import FuncFormatter, PercentFormatter
 
-from mjredund.render import write_atomically
+from mjredund.files import write_atomically
 from mjredund.report import (
     CAUSES,
     ENTERED,
