@@ -18,6 +18,10 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import mjredund  # noqa: E402
+
+mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
+
 import numpy as np  # noqa: E402
 
 from mjredund import kinematics, simulate  # noqa: E402
@@ -49,7 +53,7 @@ def best_of(fn, repeats: int) -> float:
 def mj_call_time(arm, calls: int = 2000, repeats: int = 7) -> float:
     """One ``mj_kinematics`` + ``mj_comPos`` + ``mj_jacSite`` (the tool site) call on the arm's model [s],
     the best of ``repeats`` batches of ``calls``."""
-    import mujoco  # after mjredund, which chooses MuJoCo's GL backend before MuJoCo starts
+    import mujoco  # after setup_process, which chooses MuJoCo's GL backend before MuJoCo starts
 
     model, data = arm.model, arm.make_data()
     jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))

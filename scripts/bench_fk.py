@@ -4,14 +4,18 @@
 import argparse
 import sys
 
-import mujoco
-import numpy as np
-from bench import best_of  # scripts/ is on the path of a script run from it
+import mjredund
 
-from mjredund import kinematics
-from mjredund.cli_support import run_main
-from mjredund.errors import ParameterError
-from mjredund.model import DEFAULT_MODEL, load_arm
+mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from bench import best_of  # noqa: E402 — scripts/ is on the path of a script run from it
+
+from mjredund import kinematics  # noqa: E402
+from mjredund.cli_support import run_main  # noqa: E402
+from mjredund.errors import ParameterError  # noqa: E402
+from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
 
 
 def main(argv=None) -> int:

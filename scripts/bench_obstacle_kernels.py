@@ -26,6 +26,10 @@ import ctypes  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
+import mjredund  # noqa: E402
+
+mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
+
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_spatial import _mujoco_library, median_per_call, verdict  # noqa: E402  (scripts/ is on the path)

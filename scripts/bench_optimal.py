@@ -6,9 +6,13 @@ import argparse
 import time
 from functools import partial
 
-from mjredund.model import DEFAULT_MODEL, load_arm
-from mjredund.solvers import optimal
-from mjredund.task import CLEARANCE_MODES, Problem, total_joint_displacement
+import mjredund
+
+mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
+
+from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
+from mjredund.solvers import optimal  # noqa: E402
+from mjredund.task import CLEARANCE_MODES, Problem, total_joint_displacement  # noqa: E402
 
 
 def _timed(fn):

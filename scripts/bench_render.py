@@ -12,15 +12,19 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-from PIL import Image
+import mjredund
 
-from mjredund import render, simulate
-from mjredund.cli_support import check_output_dir, run_main
-from mjredund.errors import ParameterError
-from mjredund.model import load_arm
-from mjredund.solvers import get_solver
-from mjredund.task import Problem
+mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
+
+import numpy as np  # noqa: E402
+from PIL import Image  # noqa: E402
+
+from mjredund import render, simulate  # noqa: E402
+from mjredund.cli_support import check_output_dir, run_main  # noqa: E402
+from mjredund.errors import ParameterError  # noqa: E402
+from mjredund.model import load_arm  # noqa: E402
+from mjredund.solvers import get_solver  # noqa: E402
+from mjredund.task import Problem  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= args.frames <= 10_000:
         raise ParameterError(f"--frames must be a whole number in [1, 10000], it is {args.frames}")
     check_output_dir(args.out, "--out")
-    import mujoco  # after mjredund, which chooses MUJOCO_GL before MuJoCo reads it
+    import mujoco  # after setup_process, which chooses MUJOCO_GL before MuJoCo reads it
 
     render.check_gl()
 

@@ -8,15 +8,19 @@ from __future__ import annotations
 import argparse
 import time
 
-import mujoco
-import numpy as np
+import mjredund
 
-from mjredund import simulate, task
-from mjredund.clearance import MujocoProbe
-from mjredund.cli_support import run_main
-from mjredund.errors import ParameterError
-from mjredund.model import DEFAULT_MODEL, load_arm
-from mjredund.verify import verify_rollout
+mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mjredund import simulate, task  # noqa: E402
+from mjredund.clearance import MujocoProbe  # noqa: E402
+from mjredund.cli_support import run_main  # noqa: E402
+from mjredund.errors import ParameterError  # noqa: E402
+from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
+from mjredund.verify import verify_rollout  # noqa: E402
 
 
 def joint_path(arm, method: str) -> tuple[np.ndarray, str]:

@@ -23,6 +23,10 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import mjredund  # noqa: E402
+
+mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
+
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402

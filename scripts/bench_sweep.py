@@ -17,8 +17,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from mjredund import suites, sweep
-from mjredund.table import text_table
+import mjredund
+
+mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
+
+from mjredund import suites, sweep  # noqa: E402
+from mjredund.table import text_table  # noqa: E402
 
 SUITE = """
 name = "bench"

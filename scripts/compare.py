@@ -10,16 +10,20 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
+import mjredund
 
-from mjredund.cli_support import check_output_file, report_failures, run_main
-from mjredund.files import write_json
-from mjredund.model import DEFAULT_MODEL, load_arm
-from mjredund.paper import PAPER_TOTALS
-from mjredund.results import run_method
-from mjredund.solvers import METHODS
-from mjredund.table import markdown_table, text_table, write_readme_block
-from mjredund.task import CLEARANCE_MODES, Problem
+mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
+
+import numpy as np  # noqa: E402
+
+from mjredund.cli_support import check_output_file, report_failures, run_main  # noqa: E402
+from mjredund.files import write_json  # noqa: E402
+from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
+from mjredund.paper import PAPER_TOTALS  # noqa: E402
+from mjredund.results import run_method  # noqa: E402
+from mjredund.solvers import METHODS  # noqa: E402
+from mjredund.table import markdown_table, text_table, write_readme_block  # noqa: E402
+from mjredund.task import CLEARANCE_MODES, Problem  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -10,12 +10,16 @@ import argparse
 import dataclasses
 import sys
 
-import numpy as np
+import mjredund
 
-from mjredund.errors import MjRedundError
-from mjredund.model import DEFAULT_MODEL, load_arm
-from mjredund.solvers import ejm
-from mjredund.task import CLEARANCE_MODES, Problem, total_joint_displacement
+mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
+
+import numpy as np  # noqa: E402
+
+from mjredund.errors import MjRedundError  # noqa: E402
+from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
+from mjredund.solvers import ejm  # noqa: E402
+from mjredund.task import CLEARANCE_MODES, Problem, total_joint_displacement  # noqa: E402
 
 
 def perturbed_runs(arm, mode: str, starts: int, size: float, seed: int) -> list:

@@ -9,7 +9,7 @@ from _signals import interrupt_at_once
 
 interrupt_at_once("report.py", __name__)  # a Ctrl-C while mjredund loads: one line too
 
-from mjredund.report_cli import main  # noqa: E402
+from mjredund.commands import run_tool  # noqa: E402
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_tool("report"))

@@ -33,15 +33,19 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from mjredund import report, resultsdb, suites, sweep
-from mjredund.cli_support import OneLineParser, check_output_dir, check_output_file, run_main
-from mjredund.cli_support import progress as say
-from mjredund.errors import MjRedundError, ParameterError
-from mjredund.model import DEFAULT_MODEL
-from mjredund.paper import PAPER_TOTALS
-from mjredund.solvers import METHODS, get_method
-from mjredund.table import markdown_table, text_table, write_readme_block
-from mjredund.task import CLEARANCE_MODES
+import mjredund
+
+mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
+
+from mjredund import report, resultsdb, suites, sweep  # noqa: E402
+from mjredund.cli_support import OneLineParser, check_output_dir, check_output_file, run_main  # noqa: E402
+from mjredund.cli_support import progress as say  # noqa: E402
+from mjredund.errors import MjRedundError, ParameterError  # noqa: E402
+from mjredund.model import DEFAULT_MODEL  # noqa: E402
+from mjredund.paper import PAPER_TOTALS  # noqa: E402
+from mjredund.solvers import METHODS, get_method  # noqa: E402
+from mjredund.table import markdown_table, text_table, write_readme_block  # noqa: E402
+from mjredund.task import CLEARANCE_MODES  # noqa: E402
 
 PROG = "studies.py"
 ROOT = Path(__file__).resolve().parents[1]

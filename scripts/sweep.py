@@ -5,7 +5,7 @@ from _signals import interrupt_at_once
 
 interrupt_at_once("sweep.py", __name__)  # a Ctrl-C while mjredund loads: one line too
 
-from mjredund.sweep_cli import main  # noqa: E402
+from mjredund.commands import run_tool  # noqa: E402
 
 if __name__ == "__main__":  # worker processes are spawned and import this module again
-    sys.exit(main())
+    sys.exit(run_tool("sweep"))

@@ -7,8 +7,12 @@ import re
 import numpy as np
 import pytest
 
-from mjredund import clearance, kinematics, task
-from mjredund.model import DEFAULT_MODEL, load_arm, load_arm_from_string
+import mjredund
+
+mjredund.setup_process()  # before MuJoCo and numba load: the command line's GL backend and numba cache
+
+from mjredund import clearance, kinematics, task  # noqa: E402
+from mjredund.model import DEFAULT_MODEL, load_arm, load_arm_from_string  # noqa: E402
 
 SEED_XML = DEFAULT_MODEL.read_text()
 # Two tiny generated tasks: 8 contour steps keep every case of a sweep at a few milliseconds.

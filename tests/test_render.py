@@ -108,14 +108,14 @@ def test_check_gl_fails_with_the_message_when_no_backend_works():
 
 
 @pytest.mark.skipif(not ctypes.util.find_library("EGL"), reason="mjredund picks egl only where libEGL exists")
-def test_check_gl_says_when_mujoco_was_imported_before_mjredund():
+def test_check_gl_says_when_mujoco_was_imported_before_the_process_was_set_up():
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
-    code = ("import sys, mujoco\nfrom mjredund import render, MjRedundError\n"
+    code = ("import sys, mujoco, mjredund\nmjredund.setup_process()\nfrom mjredund import render, MjRedundError\n"
             "try:\n    render.check_gl()\nexcept MjRedundError as e:\n    print(e)\n    sys.exit(3)\n")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          timeout=300)
     assert out.returncode == 3, out.stderr
-    assert ("(mujoco was imported before MUJOCO_GL was set and loaded glfw; import mjredund first)"
+    assert ("(mujoco was imported before MUJOCO_GL was set and loaded glfw; call mjredund.setup_process() first)"
             in out.stdout)
 
 

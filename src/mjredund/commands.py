@@ -9,6 +9,8 @@ import importlib
 import os
 import sys
 
+from mjredund.process import setup_process
+
 # Tool name -> module with main(argv=None, prog=...) -> int.
 TOOLS = {
     "run": "mjredund.cli",
@@ -28,9 +30,10 @@ def _mujoco_unusable(prog: str, exc: BaseException) -> int:
 
 
 def run_tool(name: str, argv: list[str] | None = None, prog: str | None = None) -> int:
-    """Import tool ``name`` and run its ``main`` under ``prog``; a MuJoCo that cannot start is one line
-    and exit 2."""
+    """Set the process up (:func:`mjredund.process.setup_process`), import tool ``name`` and run its
+    ``main`` under ``prog``; a MuJoCo that cannot start is one line and exit 2."""
     prog = prog or f"{name}.py"
+    setup_process()  # before the tool's imports load MuJoCo and numba
     try:
         module = importlib.import_module(TOOLS[name])
     except KeyboardInterrupt:  # Ctrl-C while numpy, numba and MuJoCo load: still one line

@@ -80,7 +80,8 @@ def _check_gl_cached() -> None:
         wanted, loaded = os.environ.get("MUJOCO_GL", "").lower(), _loaded_backend()
         if wanted and loaded and wanted != loaded:
             # MuJoCo reads MUJOCO_GL once, when it is first imported.
-            reason = f"mujoco was imported before MUJOCO_GL was set and loaded {loaded}; import mjredund first"
+            reason = (f"mujoco was imported before MUJOCO_GL was set and loaded {loaded}; "
+                      "call mjredund.setup_process() first")
         raise MjRedundError(gl_error_message(reason)) from None
 
 

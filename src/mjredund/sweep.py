@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from mjredund import resultsdb
+from mjredund import process, resultsdb
 from mjredund.cli_support import one_line
 from mjredund.errors import MjRedundError
 from mjredund.failures import STATUS_KINDS
@@ -291,7 +291,8 @@ class _Worker:
 
     def __init__(self, ctx, plugins, folder: str):
         self.conn, child = ctx.Pipe()
-        self.process = ctx.Process(target=_worker_main, args=(child, tuple(plugins), folder), daemon=True)
+        self.process = ctx.Process(target=process.call, args=("mjredund.sweep:_worker_main", child, tuple(plugins),
+                                                              folder), daemon=True)
         resource_tracker.ensure_running()  # when it starts, it unblocks SIGINT: not inside the block below
         with _signals_held():
             self.process.start()
@@ -534,7 +535,7 @@ class DaskPool:
                 while queue and len(running) < slots:
                     key, job = queue.popleft()
                     self._serial += 1
-                    fut = self.client.submit(execute, {**job, "plugins": self._plugins},
+                    fut = self.client.submit(process.call, "mjredund.sweep:execute", {**job, "plugins": self._plugins},
                                              key=f"mjredund-{job['kind']}-{key[:16]}-{self._serial}", pure=False)
                     running[fut] = (key, time.monotonic(), _now())
                 wait_s = None
