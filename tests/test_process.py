@@ -1,6 +1,6 @@
 """The process set-up: importing mjredund changes no environment variable and loads neither MuJoCo nor
 numba for the report; a tool, the library's setup_process and every sweep worker choose MuJoCo's GL backend
-and numba's cache folder before those load."""
+and numba's cache folder before those load; a worker's cache lives as long as its owner."""
 
 from __future__ import annotations
 
@@ -12,8 +12,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import SEED_XML
 
-from mjredund import process
+from mjredund import process, suites, sweep
 
 TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parent
@@ -139,3 +140,32 @@ def test_sweep_workers_are_set_up_though_their_driver_is_not():
         assert seen["NUMBA_CACHE_DIR"] == seen["numba_cache"] == want["NUMBA_CACHE_DIR"], where
         if "MUJOCO_GL" in want:
             assert seen["MUJOCO_GL"] == seen["gl"] == "egl", where
+
+
+def _job(task):
+    return sweep._job(sweep.Case(task.task_id, "gpm-rpf", "ccp", None, "{}"), task, False, 0.05)
+
+
+def test_a_worker_cache_keeps_its_models_and_removes_its_folder_when_closed(tmp_path, monkeypatch):
+    monkeypatch.setattr(sweep, "_ARM_CACHE_SIZE", 1)
+    first, second = suites.Task("a", SEED_XML, 4), suites.Task("b", SEED_XML.replace("<mujoco", "<mujoco ", 1), 4)
+    with sweep.WorkerCache(tmp_path) as cache:
+        arm = cache.arm(first.task_id, first.name, first.model)
+        assert cache.arm(first.task_id, first.name, first.model) is arm
+        (folder,) = tmp_path.iterdir()
+        assert (folder / first.task_id / "a.xml").read_text() == first.model
+        cache.arm(second.task_id, second.name, second.model)  # the cache holds one: the first goes
+        assert cache.arm(first.task_id, first.name, first.model) is not arm
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_execute_without_a_cache_leaves_no_folder(tmp_path, monkeypatch):
+    monkeypatch.setattr(sweep.tempfile, "tempdir", str(tmp_path))
+    task = suites.Task("a", SEED_XML.replace('data="120"', 'data="4"'), 4)
+    assert sweep.execute(_job(task))["status"] in ("ok", "failed")
+    assert list(tmp_path.iterdir()) == []
+    pool = sweep.InlinePool()
+    assert [row["status"] in ("ok", "failed") for _, row in pool.run([("k", _job(task))] * 2)] == [True, True]
+    assert len(list(tmp_path.iterdir())) == 1  # the pool's cache, kept between its jobs
+    pool.close()
+    assert list(tmp_path.iterdir()) == []

@@ -26,9 +26,11 @@ import signal
 import socket
 import sys
 import tempfile
+import threading
 import time
 import traceback
 import urllib.parse
+import weakref
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -115,37 +117,57 @@ def plan_cases(tasks: Sequence, methods: Sequence[str], modes: Sequence[str], se
 
 # ------------------------------------------------------------------------------------------ worker side
 
-_ARMS: collections.OrderedDict = collections.OrderedDict()
+class WorkerCache:
+    """What a worker keeps from one job to the next, and removes when it ends: the compiled models of the
+    last ``_ARM_CACHE_SIZE`` tasks, and the tasks' MJCF text as files (a method may read the model file, as
+    mink does to build its planning copy), in a folder of its own made when first needed, inside
+    ``parent`` when given. :meth:`close`, or the cache's collection, or the process's exit removes it."""
 
+    def __init__(self, parent: str | Path | None = None):
+        self._parent = parent
+        self._arms: collections.OrderedDict = collections.OrderedDict()
+        self._folder: Path | None = None
+        self._remove: weakref.finalize | None = None
+        self._lock = threading.Lock()  # a Dask worker's threads share their worker's cache
 
-_TASK_DIR: list[Path] = []  # this process's folder of task model files, made when first needed
+    def arm(self, task_id: str, name: str, model: str):
+        """The task's compiled model, loaded once while it is among the last used."""
+        from mjredund.model import load_arm
 
+        with self._lock:
+            arm = self._arms.get(task_id)
+            if arm is None:
+                arm = self._arms[task_id] = load_arm(self._task_file(task_id, name, model))
+                while len(self._arms) > _ARM_CACHE_SIZE:
+                    self._arms.popitem(last=False)
+            else:
+                self._arms.move_to_end(task_id)
+            return arm
 
-def _task_file(task_id: str, name: str, model: str) -> Path:
-    """The task's MJCF text as a file of this worker process (a method may read the model file, as mink
-    does to build its planning copy): ``<tmp>/<task_id>/<name>.xml``, so the arm keeps the task's name."""
-    if not _TASK_DIR:  # a local worker was given one inside its pool's folder; elsewhere its own
-        _TASK_DIR.append(Path(tempfile.mkdtemp(prefix="mjredund-tasks-")))
-        atexit.register(shutil.rmtree, _TASK_DIR[0], True)
-    path = _TASK_DIR[0] / task_id / f"{name}.xml"
-    if not path.is_file():
-        path.parent.mkdir(exist_ok=True)
-        path.write_text(model)
-    return path
+    def _task_file(self, task_id: str, name: str, model: str) -> Path:
+        """``<folder>/<task_id>/<name>.xml``, so that the arm keeps the task's name."""
+        if self._folder is None:
+            self._folder = Path(tempfile.mkdtemp(prefix="mjredund-tasks-", dir=self._parent))
+            self._remove = weakref.finalize(self, shutil.rmtree, self._folder, True)
+        path = self._folder / task_id / f"{name}.xml"
+        if not path.is_file():
+            path.parent.mkdir(exist_ok=True)
+            path.write_text(model)
+        return path
 
+    def close(self) -> None:
+        """Forget the models and remove the folder."""
+        with self._lock:
+            self._arms.clear()
+            if self._remove is not None:
+                self._remove()
+            self._folder = self._remove = None
 
-def _arm(task_id: str, name: str, model: str):
-    """The task's compiled model, loaded once per worker process."""
-    from mjredund.model import load_arm
+    def __enter__(self) -> WorkerCache:
+        return self
 
-    arm = _ARMS.get(task_id)
-    if arm is None:
-        arm = _ARMS[task_id] = load_arm(_task_file(task_id, name, model))
-        while len(_ARMS) > _ARM_CACHE_SIZE:
-            _ARMS.popitem(last=False)
-    else:
-        _ARMS.move_to_end(task_id)
-    return arm
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def import_plugins(modules: Iterable[str]) -> None:
@@ -204,13 +226,17 @@ def figures_of(record: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
-def execute(job: dict[str, Any]) -> dict[str, Any]:
+def execute(job: dict[str, Any], cache: WorkerCache | None = None) -> dict[str, Any]:
     """Run one job where it lands: ``kind`` "case" gives a runs row, "feasibility" a tasks update.
+    ``cache``: the worker's, which keeps the task's model for its next jobs (None: one for this job only).
     An exception becomes status ``error`` with its text; nothing escapes."""
+    if cache is None:
+        with WorkerCache() as cache:
+            return execute(job, cache)
     started, t0 = _now(), time.perf_counter()
     try:
         import_plugins(job.get("plugins", ()))
-        arm = _arm(job["task_id"], job["name"], job["model"])
+        arm = cache.arm(job["task_id"], job["name"], job["model"])
         if job["kind"] == "feasibility":
             out = {"status": "ok", "feasibility": feasibility_of(arm, [job["mode"]])}
         else:
@@ -238,13 +264,14 @@ class InlinePool:
 
     def __init__(self, plugins: Sequence[str] = ()):
         import_plugins(plugins)
+        self._cache = WorkerCache()
 
     def run(self, jobs: Iterable[tuple[str, dict]]) -> Iterator[tuple[str, dict]]:
         for key, job in jobs:
-            yield key, execute(job)
+            yield key, execute(job, self._cache)
 
     def close(self, at_once: bool = False) -> None:
-        pass
+        self._cache.close()
 
 
 def _worker_main(conn, plugins: Sequence[str], folder: str) -> None:
@@ -257,7 +284,7 @@ def _worker_main(conn, plugins: Sequence[str], folder: str) -> None:
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM, signal.SIGALRM})
-    _TASK_DIR.append(Path(tempfile.mkdtemp(dir=folder)))  # removed with the pool's folder by the driver
+    cache = WorkerCache(folder)  # inside the pool's folder, which the driver removes also after a kill
     import mjredund.results  # noqa: F401 — before "ready", so that no case's clock pays for imports
     import mjredund.solvers  # noqa: F401
 
@@ -269,9 +296,21 @@ def _worker_main(conn, plugins: Sequence[str], folder: str) -> None:
             if msg is None:
                 return
             key, job = msg
-            conn.send((key, execute(job)))
+            conn.send((key, execute(job, cache)))
     except (EOFError, OSError):  # the driver closed the pipe or died
         return
+    finally:
+        cache.close()
+
+
+def _on_dask_worker(job: dict[str, Any]) -> dict[str, Any]:
+    """:func:`execute` on a Dask worker, with a cache that the worker owns: made by its first job, kept
+    among the worker's extensions, and closed with the worker."""
+    from distributed import get_worker
+
+    extensions = get_worker().extensions
+    cache = extensions.get("mjredund") or extensions.setdefault("mjredund", WorkerCache())
+    return execute(job, cache)
 
 
 @contextlib.contextmanager
@@ -535,7 +574,8 @@ class DaskPool:
                 while queue and len(running) < slots:
                     key, job = queue.popleft()
                     self._serial += 1
-                    fut = self.client.submit(process.call, "mjredund.sweep:execute", {**job, "plugins": self._plugins},
+                    fut = self.client.submit(process.call, "mjredund.sweep:_on_dask_worker",
+                                             {**job, "plugins": self._plugins},
                                              key=f"mjredund-{job['kind']}-{key[:16]}-{self._serial}", pure=False)
                     running[fut] = (key, time.monotonic(), _now())
                 wait_s = None
