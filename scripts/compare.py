@@ -22,7 +22,7 @@ from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
 from mjredund.paper import PAPER_TOTALS  # noqa: E402
 from mjredund.results import run_method  # noqa: E402
 from mjredund.solvers import METHODS  # noqa: E402
-from mjredund.table import markdown_table, text_table, write_readme_block  # noqa: E402
+from mjredund.table import markdown_table, optimum_total, text_table, write_readme_block  # noqa: E402
 from mjredund.task import CLEARANCE_MODES, Problem  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,8 +44,8 @@ def run(model: str, modes, methods, seed: int, progress=True) -> list[dict]:
 
 
 def rows(records: list[dict]) -> list[list]:
-    optimum = {r["clearance_mode"]: r["total_joint_displacement"] for r in records
-               if r["method"] == "optimal" and r["success"]}
+    modes = {r["clearance_mode"] for r in records}
+    optimum = {mode: optimum_total([r for r in records if r["clearance_mode"] == mode]) for mode in modes}
     out = []
     for r in records:
         total = r["total_joint_displacement"]
