@@ -135,6 +135,7 @@ _GUARDS: list[_Guard] = []  # the run_main that holds the process's signals (nes
 # numba and llvmlite compile through callbacks and finalisers, logging holds its handlers' locks.
 _FRAGILE_MODULES = ("importlib.", "llvmlite.", "numba.", "weakref", "_weakrefset", "logging")
 _RETRY = 0.02  # [s] until an interruption that met fragile code is tried again
+_BACKSTOP = 0.3  # [s] after the grace, when the process ends without the main thread
 
 
 def _can_raise_in(frame) -> bool:
@@ -152,7 +153,9 @@ class _Waker:
     of its threads (BLAS and numba start some), and a main thread asleep in a wait (a sleep, a pipe, a lock)
     runs Python's handler only once a signal reaches it: Python writes every signal to a wakeup pipe, and
     this thread then sends SIGUSR1 (a handler that does nothing) to the main thread itself. It also keeps
-    the guard's timer, sent as SIGALRM to the main thread for the same reason."""
+    the guard's timer, sent as SIGALRM to the main thread for the same reason, and ends the process itself
+    (``stop_at``, ``stop``) if the main thread is stuck where no handler runs (a C lock that an
+    interruption left held)."""
 
     def __init__(self):
         self.main = threading.main_thread().ident
@@ -161,6 +164,8 @@ class _Waker:
         for fd in (self.wakeup_r, wakeup_w, self.poke_r, self.poke_w):
             os.set_blocking(fd, False)
         self.due: float | None = None  # [s] monotonic, when SIGALRM is due
+        self.stop_at: float | None = None  # [s] monotonic, when this thread calls stop()
+        self.stop: Callable[[], None] = lambda: None
         signal.signal(signal.SIGUSR1, lambda signum, frame: None)
         signal.set_wakeup_fd(wakeup_w, warn_on_full_buffer=False)
         threading.Thread(target=self._run, name="mjredund-signals", daemon=True).start()
@@ -173,9 +178,11 @@ class _Waker:
 
     def _run(self) -> None:
         while True:
-            due = self.due
-            wait = None if due is None else max(0.0, due - time.monotonic())
-            ready, _, _ = select.select([self.wakeup_r, self.poke_r], [], [], wait)
+            due, stop_at = self.due, self.stop_at
+            if stop_at is not None and time.monotonic() >= stop_at:
+                self.stop()
+            wait = min((t - time.monotonic() for t in (due, stop_at) if t is not None), default=None)
+            ready, _, _ = select.select([self.wakeup_r, self.poke_r], [], [], None if wait is None else max(0.0, wait))
             for fd in ready:
                 data = os.read(fd, 512)
                 if fd == self.wakeup_r and set(data) & set(_SIGNALS):
@@ -232,6 +239,8 @@ class _Guard:
                 self.end_now()
             self.late_signal = signum
             return
+        if self.owner:
+            self.waker.stop, self.waker.stop_at = self.end_unflushed, self.first + _GRACE + _BACKSTOP
         self.interrupt(frame)
 
     def interrupt(self, frame) -> None:
@@ -262,6 +271,10 @@ class _Guard:
     def end_now(self) -> NoReturn:
         with contextlib.suppress(Exception):  # the main thread may be writing to it: then its text is lost
             sys.stdout.flush()
+        self.end_unflushed()
+
+    def end_unflushed(self) -> NoReturn:
+        """The end without touching a stream's lock, which a stuck main thread may hold (from the waker)."""
         self.run.say(self.run.interrupted_line, raw=True)
         os._exit(EXIT_INTERRUPTED)
 
