@@ -1,6 +1,7 @@
 """The process set-up: importing mjredund changes no environment variable and loads neither MuJoCo nor
 numba for the report; a tool, the library's setup_process and every sweep worker choose MuJoCo's GL backend
-and numba's cache folder before those load; a worker's cache lives as long as its owner."""
+and numba's cache folder before those load; a worker's cache and MuJoCo's warnings live as long as their
+owner."""
 
 from __future__ import annotations
 
@@ -14,7 +15,9 @@ from pathlib import Path
 import pytest
 from conftest import SEED_XML
 
-from mjredund import process, suites, sweep
+from mjredund import cli_support, process, suites, sweep
+from mjredund.errors import MjRedundError
+from mjredund.model import load_arm_from_string
 
 TESTS = Path(__file__).resolve().parent
 ROOT = TESTS.parent
@@ -169,3 +172,16 @@ def test_execute_without_a_cache_leaves_no_folder(tmp_path, monkeypatch):
     assert len(list(tmp_path.iterdir())) == 1  # the pool's cache, kept between its jobs
     pool.close()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_each_outermost_warnings_block_has_a_list_of_its_own():
+    # MuJoCo warns about the NaN when it compiles the model; loading it is a nested block.
+    nan = SEED_XML.replace('<body name="link2" pos="0.12 0 0">', '<body name="link2" pos="0.12 nan 0">')
+    with cli_support.mujoco_warnings() as first:
+        with pytest.raises(MjRedundError):
+            load_arm_from_string(nan, "nan")
+        with cli_support.mujoco_warnings() as inner:
+            assert inner is first
+    with cli_support.mujoco_warnings() as second:
+        load_arm_from_string(SEED_XML, "seed")
+    assert any("NaN" in w for w in first) and second == []

@@ -141,7 +141,7 @@ _BACKSTOP = 0.3  # [s] after the grace, when the process ends without the main t
 def _can_raise_in(frame) -> bool:
     """Whether a KeyboardInterrupt raised where ``frame`` (and its callers) is reaches the program."""
     while frame is not None:
-        if frame.f_code.co_name == "__del__" or frame.f_code is _collect.__code__ \
+        if frame.f_code.co_name == "__del__" or frame.f_code is _Collector.__call__.__code__ \
                 or frame.f_globals.get("__name__", "").startswith(_FRAGILE_MODULES):
             return False
         frame = frame.f_back
@@ -494,7 +494,15 @@ def check_distinct(outputs: Iterable[tuple[str, str | os.PathLike]]) -> None:
 # --- MuJoCo's messages and long work ---------------------------------------------------------------
 
 
-_warnings: list[str] = []
+class _Collector:
+    """MuJoCo's warning handler for one outermost :func:`mujoco_warnings` block, and what it kept."""
+
+    def __init__(self) -> None:
+        self.messages: list[str] = []
+
+    def __call__(self, message: str) -> None:
+        if len(self.messages) < _MAX_WARNINGS:
+            self.messages.append(one_line(message))
 
 
 @contextlib.contextmanager
@@ -502,25 +510,21 @@ def mujoco_warnings() -> Iterator[list[str]]:
     """Collect MuJoCo's warnings (the list yielded) instead of MUJOCO_LOG.TXT and stderr.
 
     MuJoCo's errors already reach Python as exceptions (ValueError at compile time, FatalError
-    otherwise) and go through its Python bindings, which write no log. Nested uses share one list.
+    otherwise) and go through its Python bindings, which write no log. Nested uses share the outer
+    block's list; each outermost block has a list of its own.
     """
     import mujoco
 
     previous = mujoco.get_mju_user_warning()
-    outer = previous is _collect
-    if not outer:
-        _warnings.clear()
-        mujoco.set_mju_user_warning(_collect)
+    if isinstance(previous, _Collector):
+        yield previous.messages
+        return
+    collector = _Collector()
+    mujoco.set_mju_user_warning(collector)
     try:
-        yield _warnings
+        yield collector.messages
     finally:
-        if not outer:
-            mujoco.set_mju_user_warning(previous)
-
-
-def _collect(message: str) -> None:
-    if len(_warnings) < _MAX_WARNINGS:
-        _warnings.append(one_line(message))
+        mujoco.set_mju_user_warning(previous)
 
 
 @contextlib.contextmanager
