@@ -25,7 +25,7 @@ Solver = Callable[..., Result]
 @dataclass(frozen=True)
 class Method:
     """One registered method: its name, solve function, parameter dataclass and what the sweep, the
-    command line, the tables and the report need to know of it without knowing its name."""
+    command line and the tables need to know of it without knowing its name."""
 
     name: str
     solve: Solver
