@@ -132,8 +132,12 @@ _GUARDS: list[_Guard] = []  # the run_main that holds the process's signals (nes
 
 # Code that a KeyboardInterrupt raised inside of would not reach its handler (Python only prints it from a
 # finaliser, a weakref or ctypes callback) or would leave half-done: the import machinery holds its lock,
-# numba and llvmlite compile through callbacks and finalisers, logging holds its handlers' locks.
-_FRAGILE_MODULES = ("importlib.", "llvmlite.", "numba.", "weakref", "_weakrefset", "logging")
+# numba and llvmlite compile through callbacks and finalisers, logging holds its handlers' locks, and a
+# worker process spawned but not yet sent its start-up data would print a traceback (EOFError) when the
+# driver stops between the two. (Blocking the signals in the main thread is not enough: another thread
+# takes them, and Python runs the handler in the main thread all the same.)
+_FRAGILE_MODULES = ("importlib.", "llvmlite.", "numba.", "weakref", "_weakrefset", "logging",
+                    "multiprocessing.popen_spawn_posix")
 _RETRY = 0.02  # [s] until an interruption that met fragile code is tried again
 _BACKSTOP = 0.3  # [s] after the grace, when the process ends without the main thread
 
