@@ -73,10 +73,10 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if args.readme:
         readme = README.read_text()
-        block = re.compile(r"(<!-- cold-start:start -->\n).*?(\n<!-- cold-start:end -->)", re.S)
+        block = re.compile(r"(<!-- cold-start:start -->\n)(?:.*?\n)?(<!-- cold-start:end -->)", re.S)
         if not block.search(readme):
             raise SystemExit("bench_cold.py: README.md has no <!-- cold-start:start --> block")
-        README.write_text(block.sub(lambda m: m.group(1) + text + m.group(2), readme))
+        README.write_text(block.sub(lambda m: m.group(1) + text + "\n" + m.group(2), readme))
         print(f"wrote {README}")
     return 0
 

@@ -316,6 +316,8 @@ def test_halfspace_is_infinite_like_mujocos_plane():
 _PENETRATION_AGREES = {"sphere", "capsule", "halfspace"}
 
 
+_MUJOCO_41 = tuple(int(v) for v in mujoco.__version__.split(".")[:2]) >= (4, 1)
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_segment_distance_matches_mujoco(kind):
     rng, pairs = _pairs(kind, models=5, seed=6)
@@ -338,9 +340,10 @@ def test_segment_distance_matches_mujoco(kind):
                 overlapping += 1
                 if kind in _PENETRATION_AGREES:
                     assert theirs == pytest.approx(d, abs=_MJ_TOL)
-                else:
+                elif _MUJOCO_41:
                     # The distance is 1-Lipschitz, so freeing the deepest point takes a translation of at
-                    # least −d: MuJoCo's depth is at least ours.
+                    # least −d: MuJoCo's depth is at least ours. (MuJoCo 4.0's capsule–box collider is
+                    # no reference here: it calls some capsules deep inside a box separated.)
                     assert theirs <= d + _MJ_TOL
     assert separated >= 40 and overlapping >= 10
 
