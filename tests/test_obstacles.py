@@ -314,9 +314,8 @@ def test_halfspace_is_infinite_like_mujocos_plane():
 # deepest point: against a sphere, a capsule (both are distances between cores) and a plane (the deeper
 # end). For a box or a cylinder it can be larger (see the bound below), so only separated pairs compare.
 _PENETRATION_AGREES = {"sphere", "capsule", "halfspace"}
-
-
 _MUJOCO_41 = tuple(int(v) for v in mujoco.__version__.split(".")[:2]) >= (4, 1)
+
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_segment_distance_matches_mujoco(kind):
