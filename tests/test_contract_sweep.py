@@ -518,3 +518,41 @@ def test_the_sweep_bounds_are_in_docs_limits():
         assert f"{value:,}" in text, value
     assert f"answer within {sweep.SCHEDULER_TIMEOUT:g} s" in text
     assert f"plain line every {sweep.PROGRESS_EVERY:g} s" in text
+
+
+FAILING_FINALISER = """
+import sys, time
+sys.path.insert(0, {scripts!r})
+from _signals import interrupt_at_once
+interrupt_at_once("tool.py", "__main__")
+from mjredund.cli_support import run_main
+
+class HalfMade:  # what an interrupted renderer leaves: a finaliser that fails
+    def __del__(self):
+        raise RuntimeError("eglDestroyContext failed")
+
+def body():
+    held = [HalfMade()]
+    print("ready", flush=True)
+    try:
+        time.sleep(60)
+    finally:
+        held.clear()
+    return 0
+
+sys.exit(run_main("tool.py", body))
+"""
+
+
+def test_a_finaliser_that_fails_after_the_interruption_adds_no_line(tmp_path):
+    path = tmp_path / "tool.py"
+    path.write_text(FAILING_FINALISER.format(scripts=str(ROOT / "scripts")))
+    proc = start([str(path)])
+    try:
+        assert proc.stdout.readline() == "ready\n"
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = finish(proc)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert (proc.returncode, err) == (130, "tool.py: interrupted\n")

@@ -270,6 +270,10 @@ class _Guard:
             self.raised = False  # a finaliser or callback swallowed it: raise it again shortly
             self.waker.alarm_in(_RETRY)
             return
+        if self.signalled:
+            # A finaliser failing after the interruption (a renderer whose GL context the interruption left
+            # half made, say) is the interruption's doing: its one line says it all.
+            return
         self.previous_hook(unraisable)
 
     def end_now(self) -> NoReturn:
