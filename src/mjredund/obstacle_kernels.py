@@ -26,14 +26,14 @@ from numba.core import types
 from numba.experimental import structref
 
 from mjredund import obstacles as ob
-from mjredund.spatial_kernels import _field, compiled
+from mjredund.chain_kernels import compiled
+from mjredund.spatial_kernels import proxy_field
 
 inlined = njit(cache=True, error_model="numpy", inline="always")
 
 # The kind codes are the positions in the reference's KINDS.
 SPHERE, CAPSULE, CYLINDER, BOX, HALFSPACE = (ob.KINDS.index(k) for k in
                                              ("sphere", "capsule", "cylinder", "box", "halfspace"))
-_POLISH_STEPS = ob._POLISH_STEPS
 
 
 class _StructType(types.StructRef):
@@ -85,10 +85,10 @@ class ObstacleSet(structref.StructRefProxy):
         # The proxy's default constructor compiles on every start; this one is cached.
         return _new_set(kind, pos, rot, size)
 
-    kind = _field(_set_fields, 0)
-    pos = _field(_set_fields, 1)
-    rot = _field(_set_fields, 2)
-    size = _field(_set_fields, 3)
+    kind = proxy_field(_set_fields, 0)
+    pos = proxy_field(_set_fields, 1)
+    rot = proxy_field(_set_fields, 2)
+    size = proxy_field(_set_fields, 3)
 
     @property
     def m(self) -> int:
@@ -103,9 +103,9 @@ class PointDistances(structref.StructRefProxy):
     :func:`point_distances`.
     """
 
-    d = _field(_point_fields, 0)
-    grad = _field(_point_fields, 1)
-    hess = _field(_point_fields, 2)
+    d = proxy_field(_point_fields, 0)
+    grad = proxy_field(_point_fields, 1)
+    hess = proxy_field(_point_fields, 2)
 
 
 class CapsuleDistances(structref.StructRefProxy):
@@ -117,9 +117,9 @@ class CapsuleDistances(structref.StructRefProxy):
     :func:`capsule_distances`.
     """
 
-    d = _field(_capsule_fields, 0)
-    t = _field(_capsule_fields, 1)
-    normal = _field(_capsule_fields, 2)
+    d = proxy_field(_capsule_fields, 0)
+    t = proxy_field(_capsule_fields, 1)
+    normal = proxy_field(_capsule_fields, 2)
 
 
 structref.define_proxy(ObstacleSet, ObstacleSetType, ["kind", "pos", "rot", "size"])
@@ -471,7 +471,7 @@ def _cylinder_t(x0, x1, x2, u0, u1, u2, radius, half):
     if f_hi <= 0.0:
         return hi
     t = 0.5
-    for _ in range(_POLISH_STEPS):
+    for _ in range(ob.POLISH_STEPS):
         f1, f2 = _cylinder_slope(t, x0, x1, x2, u0, u1, u2, radius, half)
         if f1 == 0.0:
             return t

@@ -290,7 +290,7 @@ def _box_t(x0, u, size):
     return float(t[np.argmin(d)])
 
 
-_POLISH_STEPS = 200  # bisection alone needs ~60 to shrink [0, 1] to one ulp; Newton steps far fewer
+POLISH_STEPS = 200  # bisection alone needs ~60 to shrink [0, 1] to one ulp; Newton steps far fewer
 
 
 def _cylinder_t(x0, u, size):
@@ -311,7 +311,7 @@ def _cylinder_t(x0, u, size):
     if f_hi <= 0.0:
         return hi
     t = 0.5
-    for _ in range(_POLISH_STEPS):
+    for _ in range(POLISH_STEPS):
         f1, f2 = slope(t)
         if f1 == 0.0:
             return t

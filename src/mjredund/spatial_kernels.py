@@ -18,15 +18,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 from numba.core import types
 from numba.experimental import structref
 
 from mjredund.chain import Chain
-
-# As in chain_kernels: cached on disk; a division by zero gives inf/nan as numpy does (no exception
-# check in the inner loops).
-compiled = njit(cache=True, error_model="numpy")
+from mjredund.chain_kernels import compiled
 
 
 @structref.register
@@ -52,7 +48,7 @@ def _work_fields(work):
     return work.pos, work.rot, work.anchor, work.axis, work.jac
 
 
-def _field(fields, index: int) -> property:
+def proxy_field(fields, index: int) -> property:
     """A structure's field read from Python: item ``index`` of the compiled ``fields``, a view of the array."""
     return property(lambda self: fields(self)[index])
 
@@ -70,9 +66,9 @@ class SpatialChain(structref.StructRefProxy):
         # The proxy's default constructor compiles on every start; this one is cached.
         return _new_chain(offset_pos, offset_rot, qpos0)
 
-    offset_pos = _field(_chain_fields, 0)
-    offset_rot = _field(_chain_fields, 1)
-    qpos0 = _field(_chain_fields, 2)
+    offset_pos = proxy_field(_chain_fields, 0)
+    offset_rot = proxy_field(_chain_fields, 1)
+    qpos0 = proxy_field(_chain_fields, 2)
 
     @property
     def n(self) -> int:
@@ -88,11 +84,11 @@ class SpatialWork(structref.StructRefProxy):
     are views of the kernels' arrays. Make one with :func:`spatial_work`.
     """
 
-    pos = _field(_work_fields, 0)
-    rot = _field(_work_fields, 1)
-    anchor = _field(_work_fields, 2)
-    axis = _field(_work_fields, 3)
-    jac = _field(_work_fields, 4)
+    pos = proxy_field(_work_fields, 0)
+    rot = proxy_field(_work_fields, 1)
+    anchor = proxy_field(_work_fields, 2)
+    axis = proxy_field(_work_fields, 3)
+    jac = proxy_field(_work_fields, 4)
 
 
 structref.define_proxy(SpatialChain, SpatialChainType, ["offset_pos", "offset_rot", "qpos0"])
