@@ -211,8 +211,11 @@ class _Kinematics:
 
     def tool_point(self, point0, pos, rot):
         """Where points ``(..., 3)`` fixed to the tool (there at the reference angles) are at tool pose (pos,
-        rot)."""
-        return pos + (point0 - self.tool_pos) @ self.tool_rot @ rot.T
+        rot), or at poses ``(P, 3)``, ``(P, 3, 3)`` (a point or ``P`` points)."""
+        local = (point0 - self.tool_pos) @ self.tool_rot
+        if np.ndim(rot) == 2:
+            return pos + local @ rot.T
+        return pos + np.einsum("...j,...kj->...k", local, rot)
 
 
 def _check_seven(model, k: _Kinematics, solver: str) -> None:
@@ -345,12 +348,13 @@ class ArmAngleSolver(_ClosedForm):
         """The reference direction of ψ = 0: the base axis's part perpendicular to SW (the world x's where
         SW lies along the base axis, where the reference plane is not defined)."""
         base = self.kin.axes[0]
-        ok = np.linalg.norm(_perp(base, b_unit)) > 1e-12
-        return _unit(_perp(base if ok else np.array([1.0, 0.0, 0.0]), b_unit))
+        ok = np.linalg.norm(_perp(base, b_unit), axis=-1) > 1e-12
+        return _unit(_perp(np.where(ok[..., None], base, np.array([1.0, 0.0, 0.0])), b_unit))
 
     def solve(self, pos: np.ndarray, rot: np.ndarray, psi) -> dict[tuple[int, int, int], np.ndarray]:
         """Joint offsets from qpos0 ``(P, 7)`` for each label (elbow, shoulder, wrist) at arm angles ``psi (P,)``
-        and tool pose (pos [m], rot); NaN rows where the wrist is out of reach."""
+        and tool pose (pos [m], rot), or at poses ``(P, 3)``, ``(P, 3, 3)``, one a value; NaN rows where the
+        wrist is out of reach."""
         k, g = self.kin, self.geometry
         psi = np.atleast_1d(np.asarray(psi, dtype=float))
         w_target = k.tool_point(g.wrist, pos, rot)
@@ -358,14 +362,14 @@ class ArmAngleSolver(_ClosedForm):
         b_unit = _unit(b)
         ref = self._reference(b_unit)
         elbow_y = np.cos(psi)[:, None] * ref + np.sin(psi)[:, None] * np.cross(b_unit, ref)
-        bends, _ = _bend(k.axes[3], g.elbow, g.wrist, g.shoulder, np.linalg.norm(b))
+        bends, _ = _bend(k.axes[3], g.elbow, g.wrist, g.shoulder, np.linalg.norm(b, axis=-1))
         out = {}
         for e_index, elbow in enumerate(SIGNS):
-            d4 = float(bends[e_index])
+            d4 = bends[..., e_index]
             turn4 = rotation(k.axes[3], d4)
             a = turn4 @ (g.wrist - g.elbow) + g.elbow - g.shoulder
             # The shoulder turns the frame (SW, elbow offset) at the reference angles onto the target's.
-            rs = _frame(b_unit, elbow_y) @ _frame(_unit(a), g.elbow - g.shoulder).T
+            rs = _frame(b_unit, elbow_y) @ np.swapaxes(_frame(_unit(a), g.elbow - g.shoulder), -1, -2)
             shoulder = spherical_angles(k.axes[0:3], rs)  # (P, 2, 3)
             for s_index, s_sign in enumerate(SIGNS):
                 d123 = shoulder[:, s_index]
@@ -373,7 +377,7 @@ class ArmAngleSolver(_ClosedForm):
                 rw = np.swapaxes(r123 @ turn4, -1, -2) @ rot @ k.tool_rot.T
                 wrist = spherical_angles(k.axes[4:7], rw)
                 for w_index, w_sign in enumerate(SIGNS):
-                    d = np.concatenate([d123, np.full((len(psi), 1), d4), wrist[:, w_index]], axis=1)
+                    d = np.concatenate([d123, np.broadcast_to(d4, psi.shape)[:, None], wrist[:, w_index]], axis=1)
                     out[(elbow, s_sign, w_sign)] = d
         return out
 
@@ -416,7 +420,8 @@ class Q7Solver(_ClosedForm):
 
     def solve(self, pos: np.ndarray, rot: np.ndarray, q7) -> dict[tuple[int, int, int], np.ndarray]:
         """Joint offsets from qpos0 ``(P, 7)`` for each label (elbow, shoulder, wrist) at joint 7's angles
-        ``q7 (P,)`` and tool pose (pos [m], rot); NaN rows where there is no solution."""
+        ``q7 (P,)`` and tool pose (pos [m], rot), or at poses ``(P, 3)``, ``(P, 3, 3)``, one a value; NaN rows
+        where there is no solution."""
         k = self.kin
         w = k.axes
         q7 = np.atleast_1d(np.asarray(q7, dtype=float))
