@@ -194,3 +194,42 @@ def test_box_of_the_wrong_length_is_refused(arm):
 
 def test_paper_box_for_the_seed_arm():
     np.testing.assert_allclose(np.degrees(ga.GAParams().box(4)), [4, 7, 8, 4])
+
+
+# --- spatial arms -------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def panda():
+    from mjredund.spatial_task import load_spatial_arm
+
+    return load_spatial_arm("models/panda.xml")
+
+
+def test_spatial_arm_gets_the_task_step_as_its_box():
+    np.testing.assert_allclose(ga.GAParams().box(7, spatial=True), RAD(10.0))
+    np.testing.assert_allclose(ga.GAParams().box(7), ga.DEFAULT_DELTA_THETA)
+
+
+def test_spatial_steps_meet_the_pose_and_stay_in_the_box(panda):
+    from mjredund.spatial_task import SpatialProblem
+
+    problem = SpatialProblem(panda, "links", pose_references=SpatialProblem(panda).pose_references[:6])
+    res = ga.solve(problem, None, np.random.default_rng(3))
+    assert res.success, res.message
+    assert problem.first_violation(res.q) is None
+    assert np.all(np.abs(np.diff(res.q, axis=0)) <= RAD(10.0) + 1e-12)
+
+
+def test_box_stops_at_a_joint_range(panda):
+    """A step that starts at a joint's limit samples nothing past it: every individual of every generation."""
+    from mjredund.spatial_task import SpatialProblem
+
+    problem = SpatialProblem(panda, "links", pose_references=SpatialProblem(panda).pose_references[:3])
+    step = ga.StepGA(problem, ga.GAParams(max_generations=5, stall_generations=5))
+    low, high = panda.joint_ranges.T
+    centre = panda.home.astype(float)
+    centre[3] = low[3]  # joint 4 at its lower limit
+    _, history = step.run(1, centre, np.random.default_rng(0), trace=True)
+    xs = np.concatenate([g.x for g in history])
+    assert np.all(xs >= low) and np.all(xs <= high)
+    assert xs[:, 3].min() == pytest.approx(low[3], abs=RAD(10.0))  # it does sample near the limit

@@ -1,6 +1,7 @@
 """The GA strategy (paper §4): one genetic algorithm per reference step, fitness eq. 22, constraints eq. 23.
 
-At step k the variables are the joint angles (eq. 20) inside the box θ_{k−1} ± Δθ (eq. 21); the fitness
+At step k the variables are the joint angles (eq. 20) inside the box θ_{k−1} ± Δθ (eq. 21), cut to the
+joints' ranges where the arm has them (the paper's arm has none); the fitness
 is the joint displacement Σ|θ − θ_{k−1}| (eq. 22); the constraints (eq. 23, componentwise, as ε_d
 is read everywhere here) are
 
@@ -56,8 +57,13 @@ from mjredund.task import MAX_JOINT_STEP, Problem
 
 # Paper §5: the GA's box half-widths for the 4-DOF seed arm.
 PAPER_DELTA_THETA = tuple(math.radians(d) for d in (4.0, 7.0, 8.0, 4.0))
-# Any other n: the same half-width for every joint, the mean of the paper's (5.75°), unless set.
+# Any other planar n: the same half-width for every joint, the mean of the paper's (5.75°), unless set.
 DEFAULT_DELTA_THETA = math.radians(5.75)
+# A spatial arm (all six pose rows): the task's own per-step limit, 10°. The paper sized its boxes for a
+# planar arm whose joints each turn about 3° a step; on the Panda's flagship task joint 5 turns 6.4° a step
+# in every method that completes it, so no box narrower than that holds a solution, and a box wider than
+# 10° only adds moves the contract forbids.
+SPATIAL_DELTA_THETA = MAX_JOINT_STEP
 DEFAULT_SEED = 0  # used when solve() gets no rng
 _DAMPING = 1e-12  # [m², m, 1] added to the diagonal of J Jᵀ in the repair
 
@@ -67,7 +73,8 @@ class GAParams(Params):
     """Settings of the per-step GA. Angles in [rad].
 
     ``delta_theta``: box half-widths Δθ (eq. 21), one per joint; None = the paper's [4°, 7°, 8°, 4°] for
-    n = 4, else DEFAULT_DELTA_THETA for every joint.
+    the planar n = 4, DEFAULT_DELTA_THETA for every joint of another planar arm, SPATIAL_DELTA_THETA for
+    every joint of a spatial one. The box is cut to the joints' ranges.
     ``mutation_scale``: σ at generation 0 as a fraction of the box width 2Δθ; σ shrinks linearly to 0 at
     ``max_generations``. ``mutation_rate``: probability of each further gene mutating (one always does).
     """
@@ -90,9 +97,11 @@ class GAParams(Params):
             raise ParameterError(f"`elite` must be smaller than `population` ({self.population}), "
                                  f"it is {self.elite}")
 
-    def box(self, n: int) -> np.ndarray:
-        """Half-widths Δθ for an n-joint arm, ``(n,)`` [rad]."""
+    def box(self, n: int, spatial: bool = False) -> np.ndarray:
+        """Half-widths Δθ for an n-joint arm, planar or ``spatial``, ``(n,)`` [rad]."""
         if self.delta_theta is None:
+            if spatial:
+                return np.full(n, SPATIAL_DELTA_THETA)
             return np.array(PAPER_DELTA_THETA if n == 4 else (DEFAULT_DELTA_THETA,) * n)
         if len(self.delta_theta) != n:
             raise ParameterError(f"`delta_theta` has {len(self.delta_theta)} entries, the arm has {n} joints")
@@ -117,6 +126,8 @@ class GASettings(NamedTuple):
     stall_generations: int
     stall_tolerance: float
     repair_iterations: int  # 0: no repair
+    low: np.ndarray  # (n,) joint ranges [rad], −inf/inf where a joint has none
+    high: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -155,10 +166,11 @@ def evolve_step(core, w, ref, centre, half, settings, trace, rng):
     generation's x, fitness, g, violation and rank stacked ``(generations + 1, pop, …)`` (else empty).
     """
     (tol, d0, scale, population, elite, n_cross, tournament, mutation_scale, mutation_rate, max_generations,
-     stall_generations, stall_tolerance, repair_iterations) = settings
+     stall_generations, stall_tolerance, repair_iterations, low, high) = settings
     n = len(centre)
     c = scale.shape[0]
-    lower, upper = centre - half, centre + half
+    # A joint's range is a hard limit of the task: the box stops at it.
+    lower, upper = np.maximum(centre - half, low), np.minimum(centre + half, high)
     width = upper - lower
     n_child = population - elite
     x = ops.uniform_population(lower, upper, population, rng)
@@ -206,7 +218,7 @@ class StepGA:
         self.core = core_of(problem)
         self.work = ck.core_work(self.core)
         self.refs = list(problem.pose_references)  # rows taken once: an index per step costs a view
-        self.half = p.box(problem.arm.n)
+        self.half = p.box(problem.arm.n, spatial=len(problem.rows) == len(chain.POSE_ROWS))
         self.tol = np.asarray(problem.tolerance, dtype=float)
         # constraint scales: ε_d per pose row, d0, and the tool's 0.5 mm.
         scale = np.concatenate([self.tol, [problem.d0, -problem.requirement.tool_allowance]])
@@ -214,7 +226,8 @@ class StepGA:
         self.settings = GASettings(self.tol, float(problem.d0), scale, p.population, p.elite,
                                    int(round(p.crossover_fraction * n_child)), p.tournament, p.mutation_scale,
                                    p.mutation_rate, p.max_generations, p.stall_generations, p.stall_tolerance,
-                                   p.repair_iterations if p.repair else 0)
+                                   p.repair_iterations if p.repair else 0,
+                                   *np.ascontiguousarray(problem.arm.joint_ranges.T, dtype=float))
 
     def run(self, k: int, centre: np.ndarray, rng: np.random.Generator,
             trace: bool = False) -> tuple[Generation, list[Generation]]:
