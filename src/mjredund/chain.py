@@ -121,34 +121,38 @@ def _ancestors(model: mujoco.MjModel, body: int):
         yield body
 
 
-def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues: the rotation by ``angle`` [rad] about unit ``axis``."""
+def _rotation(axis: np.ndarray, angle) -> np.ndarray:
+    """Rodrigues: the rotations ``(..., 3, 3)`` by ``angle`` ``(...)`` [rad] about unit ``axis``."""
     x, y, z = axis
+    angle = np.asarray(angle, dtype=float)
     c, s = np.cos(angle), np.sin(angle)
     k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+    return np.eye(3) + s[..., None, None] * k + (1.0 - c)[..., None, None] * (k @ k)
 
 
 def frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """At joint angles ``q`` (n,) [rad]: each joint's world anchor (n, 3) [m] and axis (n, 3), and the
-    tool's world position (3,) [m] and rotation (3, 3)."""
+    """At joint angles ``q`` (..., n) [rad]: each joint's world anchor (..., n, 3) [m] and axis (..., n, 3),
+    and the tool's world position (..., 3) [m] and rotation (..., 3, 3). A batch of configurations is one
+    pass of stacked products (the verifier takes the pose of every physics sample), with the same
+    rounding as one configuration at a time."""
     q = np.asarray(q, dtype=float)
-    p, r = np.zeros(3), np.eye(3)
-    anchors, axes = np.empty((chain.n, 3)), np.empty((chain.n, 3))
+    lead = q.shape[:-1]
+    p, r = np.zeros(lead + (3,)), np.broadcast_to(np.eye(3), lead + (3, 3))
+    anchors, axes = np.empty(lead + (chain.n, 3)), np.empty(lead + (chain.n, 3))
     for b in range(len(chain.body_ids)):
         p = p + r @ chain.pos[b]
         r = r @ chain.rot[b]
         i = chain.joint[b]
         if i >= 0:
             a = p + r @ chain.anchor[i]
-            r = r @ _rotation(chain.axis[i], q[i] - chain.qpos0[i])
+            r = r @ _rotation(chain.axis[i], q[..., i] - chain.qpos0[i])
             p = a - r @ chain.anchor[i]  # the anchor stays where it is while the body turns about it
-            anchors[i], axes[i] = a, r @ chain.axis[i]
+            anchors[..., i, :], axes[..., i, :] = a, r @ chain.axis[i]
     return anchors, axes, p + r @ chain.tool_pos, r @ chain.tool_rot
 
 
 def tool_frame(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The tool's world position (3,) [m] and rotation (3, 3) at ``q`` (n,) [rad]."""
+    """The tool's world position (..., 3) [m] and rotation (..., 3, 3) at ``q`` (..., n) [rad]."""
     _, _, pos, rot = frames(chain, q)
     return pos, rot
 
@@ -159,11 +163,14 @@ def jacobian(chain: Chain, q: np.ndarray) -> np.ndarray:
     return np.vstack([np.cross(axes, tip - anchors).T, axes.T])
 
 
-def rotation_angle(r_desired: np.ndarray, r: np.ndarray) -> float:
-    """The angle [rad, in [0, π]] of the rotation R_dᵀR: the orientation error of ``r`` against ``r_desired``."""
-    e = np.asarray(r_desired).T @ np.asarray(r)
-    sine = 0.5 * np.linalg.norm([e[2, 1] - e[1, 2], e[0, 2] - e[2, 0], e[1, 0] - e[0, 1]])
-    return float(np.arctan2(sine, 0.5 * (np.trace(e) - 1.0)))  # exact near 0 and π alike, unlike arccos
+def rotation_angle(r_desired: np.ndarray, r: np.ndarray):
+    """The angle [rad, in [0, π]] of the rotation R_dᵀR: the orientation error of ``r`` against ``r_desired``;
+    a float for one pair of (3, 3), an array ``(...)`` for stacks of them."""
+    e = np.swapaxes(np.asarray(r_desired, dtype=float), -1, -2) @ np.asarray(r, dtype=float)
+    sine = 0.5 * np.sqrt((e[..., 2, 1] - e[..., 1, 2]) ** 2 + (e[..., 0, 2] - e[..., 2, 0]) ** 2
+                         + (e[..., 1, 0] - e[..., 0, 1]) ** 2)
+    angle = np.arctan2(sine, 0.5 * (np.trace(e, axis1=-2, axis2=-1) - 1.0))  # exact near 0 and π, unlike arccos
+    return float(angle) if angle.ndim == 0 else angle
 
 
 def select_rows(rows: str | tuple[str, ...]) -> np.ndarray:

@@ -93,21 +93,18 @@ class SpatialPose(PoseForm):
         return np.concatenate([xpos, xmat])
 
     def at(self, arm, q):
-        q = np.asarray(q, dtype=float)
-        flat = q.reshape(-1, q.shape[-1])
-        out = np.empty((len(flat), 12))
-        for i, qi in enumerate(flat):
-            pos, rot = chain.tool_frame(arm.chain, qi)
-            out[i, :3], out[i, 3:] = pos, rot.ravel()
-        return out.reshape(q.shape[:-1] + (12,))
+        pos, rot = chain.tool_frame(arm.chain, q)
+        return np.concatenate([pos, rot.reshape(rot.shape[:-2] + (9,))], axis=-1)
 
     def errors(self, pose, ref):
         pose, ref = np.broadcast_arrays(np.asarray(pose, dtype=float), np.asarray(ref, dtype=float))
         position = np.linalg.norm(pose[..., :3] - ref[..., :3], axis=-1)
-        flat_pose, flat_ref = pose.reshape(-1, 12), ref.reshape(-1, 12)
-        angle = np.array([chain.rotation_angle(d[3:].reshape(3, 3), p[3:].reshape(3, 3))
-                          for p, d in zip(flat_pose, flat_ref, strict=True)])
-        return position, angle.reshape(pose.shape[:-1])
+        return position, np.asarray(chain.rotation_angle(_rotations(ref), _rotations(pose)))
+
+
+def _rotations(pose: np.ndarray) -> np.ndarray:
+    """The rotation matrices ``(..., 3, 3)`` of poses ``(..., 12)``."""
+    return pose[..., 3:].reshape(pose.shape[:-1] + (3, 3))
 
 
 SPATIAL_POSE = SpatialPose()
