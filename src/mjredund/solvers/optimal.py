@@ -38,6 +38,7 @@ from mjredund.errors import ParameterError
 from mjredund.failures import FailureKind
 from mjredund.params import Params, flag, integer, number
 from mjredund.solvers.base import Result
+from mjredund.spatial_task import SpatialProblem
 from mjredund.task import MAX_JOINT_STEP, Problem, wrap_angle
 
 # The programme keeps ~150 bytes per (step, θ1 node, off-grid slot), measured: this bounds it near 2 GiB.
@@ -310,8 +311,13 @@ def solve(problem: Problem, params: OptimalParams | None = None, rng: np.random.
     A global method has no per-step time: the circle's solve time is spread evenly over the steps, and
     ``iterations`` holds the refinement's tube programmes (the same for every step). The first call in a
     process compiles the programme (~15 s) or loads it from numba's cache (~0.4 s): not in the time.
+    A spatial arm's problem goes to the seven-joint programme (:mod:`mjredund.solvers.optimal7`).
     """
     params = OptimalParams() if params is None else params
+    if isinstance(problem, SpatialProblem):
+        from mjredund.solvers import optimal7  # it builds on this module's parameters and constants
+
+        return optimal7.solve(problem, params)
     _load_kernel(problem)
     t0 = time.perf_counter()
     out = plan(problem, params)
