@@ -88,6 +88,21 @@ def test_jacobian_is_the_derivative_of_the_tool_frame():
         np.testing.assert_allclose([omega[2, 1], omega[0, 2], omega[1, 0]], jac[3:, i], atol=1e-8)
 
 
+def test_a_stack_of_configurations_gives_each_ones_frames_bit_for_bit():
+    """The verifier takes every physics sample's pose in one call: the same numbers as one at a time."""
+    chain = chain_mod.read_chain(mujoco.MjModel.from_xml_string(SEVEN))
+    q = np.random.default_rng(11).uniform(-np.pi, np.pi, (4, 5, chain.n))
+    stacked = chain_mod.frames(chain, q)
+    for i, j in np.ndindex(4, 5):
+        for got, want in zip(stacked, chain_mod.frames(chain, q[i, j]), strict=True):
+            np.testing.assert_array_equal(got[i, j], want)
+    rot = stacked[3]
+    angles = chain_mod.rotation_angle(rot[:, :1], rot)
+    assert angles.shape == (4, 5) and np.all(angles[:, 0] == 0.0)
+    for i, j in np.ndindex(4, 5):
+        assert angles[i, j] == chain_mod.rotation_angle(rot[i, 0], rot[i, j])
+
+
 def test_redundancy_comes_from_the_task_rows():
     planar = chain_mod.read_chain(mujoco.MjModel.from_xml_string(SEED_XML))
     seven = chain_mod.read_chain(mujoco.MjModel.from_xml_string(SEVEN))
