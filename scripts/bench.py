@@ -39,20 +39,31 @@ mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL an
 
 import numpy as np  # noqa: E402
 
-from mjredund import kinematics, simulate  # noqa: E402
+from mjredund import arms, simulate  # noqa: E402
 from mjredund.cli_support import check_output_file, one_line, run_main  # noqa: E402
+from mjredund.clearance import pose_form  # noqa: E402
 from mjredund.errors import MjRedundError, ParameterError  # noqa: E402
 from mjredund.files import write_json  # noqa: E402
-from mjredund.model import DEFAULT_MODEL, load_arm  # noqa: E402
+from mjredund.model import DEFAULT_MODEL, Arm  # noqa: E402
 from mjredund.solvers import METHODS, get_solver  # noqa: E402
 from mjredund.solvers.ejm import EjmParams  # noqa: E402
 from mjredund.table import markdown_table, text_table, write_readme_block  # noqa: E402
-from mjredund.task import CLEARANCE_MODES, Problem  # noqa: E402
+from mjredund.task import CLEARANCE_MODES  # noqa: E402
 from mjredund.verify import verify_rollout  # noqa: E402
 
-# The goals on these machines [s], per step (median) and per full circle.
+# The goals on these machines [s], per step (median) and per full circle, on the planar arm's task; and the
+# rollout + verification's realtime factor.
 STEP_GOAL = {"gpm-mxdc": 10e-6, "gpm-rpf": 10e-6, "ejm": 20e-6, "ejm/newton": 40e-6, "ga": 1e-3}
 CIRCLE_GOAL = {"ga": 0.5, "optimal": 0.3}
+REALTIME_GOAL = 50
+# On a spatial arm's task (the Panda's flagship task): per step, per path, and the factor by which GPM and the
+# EJM must beat each peer's step (mink's and pink's, timed in the same run; medians against medians).
+SPATIAL_STEP_GOAL = {"gpm-mxdc": 15e-6, "gpm-rpf": 15e-6, "ejm": 40e-6, "ga": 2e-3}
+SPATIAL_CIRCLE_GOAL = {"optimal": 10.0}
+SPATIAL_REALTIME_GOAL = 20
+PEERS = ("mink", "pink")
+PEER_FACTOR = 5  # GPM and the EJM at least this many times faster a step than each peer
+PEER_BEATERS = ("gpm-mxdc", "gpm-rpf", "ejm")
 
 
 def best_of(fn, repeats: int) -> float:
@@ -87,10 +98,13 @@ def mj_call_time(arm, calls: int = 2000, repeats: int = 7) -> float:
 VARIANTS = [("ejm/newton", "ejm", EjmParams(iteration="newton"))]
 
 
-def bench_methods(problem: Problem, repeats: int, seed: int) -> tuple[dict, dict]:
-    """Per method: median and p95 step time over all repeats, and the fastest full circle."""
+def bench_methods(problem, repeats: int, seed: int) -> tuple[dict, dict]:
+    """Per method that applies to the task: median and p95 step time over all repeats, and the fastest full
+    circle (the whole path of a spatial task)."""
     out, paths = {}, {}
     for m, method, params in [(m, m, None) for m in METHODS] + VARIANTS:
+        if arms.why_not(method, problem) is not None:
+            continue
         solver = get_solver(method)
         steps, circles = [], []
         for _ in range(repeats):
@@ -143,6 +157,20 @@ def kernel_figures() -> tuple[list[list], dict]:
                      round(bok.GOAL * 1e9), scene["kernel"] <= bok.GOAL])
         values["capsules_6x3_s"][name] = scene["kernel"]
     return rows, values
+
+
+def peer_rows(by_mode: dict) -> list[list]:
+    """Per mode, how many times faster a step GPM and the EJM are than each peer's (medians of the same run),
+    against PEER_FACTOR; no row where either was not timed."""
+    rows = []
+    for mode, methods in by_mode.items():
+        for m in PEER_BEATERS:
+            for peer in PEERS:
+                if m in methods and peer in methods:
+                    ratio = methods[peer]["step_median_s"] / methods[m]["step_median_s"]
+                    rows.append([f"{m} step over {peer}'s ({mode}) [× faster]", round(ratio, 1), PEER_FACTOR,
+                                 ratio >= PEER_FACTOR])
+    return rows
 
 
 def _git(repo: Path, *args: str) -> subprocess.CompletedProcess:
@@ -256,7 +284,10 @@ def main(argv=None) -> int:
         check_output_file(args.json, "--json")
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    arm = load_arm(args.model)
+    arm = arms.load_any(args.model)
+    spatial = not isinstance(arm, Arm)
+    step_goals, circle_goals = (SPATIAL_STEP_GOAL, SPATIAL_CIRCLE_GOAL) if spatial else (STEP_GOAL, CIRCLE_GOAL)
+    realtime_goal = SPATIAL_REALTIME_GOAL if spatial else REALTIME_GOAL
     modes = CLEARANCE_MODES if args.clearance == "both" else (args.clearance,)
     by_mode, paths = {}, {}
     old, old_mj_calls = {}, []
@@ -272,20 +303,24 @@ def main(argv=None) -> int:
                 if data.get("mj_call_s"):
                     old_mj_calls.append(data["mj_call_s"])
             print(f"solving every method {args.repeats}× ({mode} mode)…", file=sys.stderr, flush=True)
-            by_mode[mode], paths[mode] = bench_methods(Problem(arm, mode), args.repeats, args.seed)
+            by_mode[mode], paths[mode] = bench_methods(arms.problem_for(arm, mode), args.repeats, args.seed)
     mj_call = mj_call_time(arm)
     for methods in by_mode.values():
         for f in methods.values():
             f["step_median_mj_calls"] = f["step_median_s"] / mj_call
     q = np.random.default_rng(0).uniform(-np.pi, np.pi, (10_000, arm.n))
-    fk = best_of(lambda: kinematics.tool_pose(arm, q), 50)
+    form = pose_form(arm)
+    fk = best_of(lambda: form.at(arm, q), 50)
 
     mode = modes[0]
-    path = paths[mode]["ga"]
+    # The GA's path, or on a task where it stops early the first whole one: a rollout of the full task.
+    whole = [m for m in ("ga", *by_mode[mode]) if m in by_mode[mode] and by_mode[mode][m]["success"]]
+    path = paths[mode][whole[0] if whole else "ga"]
+    references = arms.task_poses(arms.problem_for(arm, mode))[:len(path)]
     rollouts = []
     for _ in range(args.repeats):
         ro = simulate.rollout(arm, path)
-        rollouts.append((verify_rollout(arm, ro, mode, Problem(arm, mode).references).realtime_factor, ro))
+        rollouts.append((verify_rollout(arm, ro, mode, references).realtime_factor, ro))
     rtf, ro = max(rollouts, key=lambda r: r[0])
     fps = None
     if not args.no_render:
@@ -299,8 +334,8 @@ def main(argv=None) -> int:
     rows = []
     for mode, methods in by_mode.items():
         for m, f in methods.items():
-            goal_step = STEP_GOAL.get(m)
-            goal_circle = CIRCLE_GOAL.get(m)
+            goal_step = step_goals.get(m)
+            goal_circle = circle_goals.get(m)
             rows.append([m, mode, round(f["step_median_s"] * 1e6, 1), round(f["step_median_mj_calls"], 1),
                          round(f["step_p95_s"] * 1e6, 1), round(goal_step * 1e6) if goal_step else None,
                          round(f["circle_s"], 3), goal_circle, f["success"],
@@ -312,11 +347,14 @@ def main(argv=None) -> int:
     figure_headers = ["figure", "value", "goal", "meets"]
     kernel_rows, kernels = kernel_figures()
     figures = [
-        ["batch FK, 10 000 configurations [ms]", round(fk * 1e3, 3), 2, fk <= 2e-3],
-        ["rollout + verification [× realtime]", round(rtf, 1), 50, rtf >= 50],
+        ["batch FK, 10 000 configurations [ms]", round(fk * 1e3, 3), None if spatial else 2,
+         None if spatial else fk <= 2e-3],
+        [f"rollout + verification ({whole[0] if whole else 'ga'}'s path) [× realtime]", round(rtf, 1),
+         realtime_goal, rtf >= realtime_goal],
         ["render, 640×480 complete frames [fps]", None if fps is None else round(fps, 1), 60,
          None if fps is None else fps >= 60],
         *kernel_rows,
+        *(peer_rows(by_mode) if spatial else []),
     ]
     print(f"one mj_kinematics + mj_comPos + mj_jacSite call: {mj_call * 1e6:.2f} µs")
     print(text_table(method_headers, rows))
@@ -345,7 +383,8 @@ def main(argv=None) -> int:
                 f"fastest; one MuJoCo kinematics + Jacobian call took {mj_call * 1e6:.2f} µs in the same run. "
                 f"'whole circle': the method completed the task (a method that stops early is timed over the "
                 f"steps it made). `python scripts/bench.py --readme` rewrites this.)")
-        write_readme_block(Path(__file__).resolve().parents[1] / "README.md", "bench", body)
+        write_readme_block(Path(__file__).resolve().parents[1] / "README.md",
+                           f"bench-{arm.name}" if spatial else "bench", body)
     if args.json:
         write_json(args.json, {"methods": by_mode[modes[0]], "methods_by_mode": by_mode, "mj_call_s": mj_call,
                                "fk_batch_10000_s": fk, "rollout_realtime_factor": rtf, "render_fps": fps,

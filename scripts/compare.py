@@ -2,8 +2,9 @@
 """Reproduction table: the paper's figures against ours, per method and clearance mode.
 
 Every figure is recomputed by MuJoCo from the joint references (results.reference_record); the table is
-printed, and with --readme written as Markdown into README.md between the reproduction markers. Exit 1
-when a method failed, each failure one line on stderr (METHOD: FAILED: step k: ...).
+printed, and with --readme written as Markdown into README.md between the reproduction markers (a spatial
+arm's between its own, ``reproduction-NAME``, NAME the model's; no paper column: the paper's arm is planar).
+Exit 1 when a method failed, each failure one line on stderr (METHOD: FAILED: step k: ...).
 """
 
 import argparse
@@ -18,7 +19,6 @@ import numpy as np  # noqa: E402
 
 from mjredund.arms import MODEL_HELP, load_any, problem_for, why_not  # noqa: E402
 from mjredund.cli_support import check_output_file, report_failures, run_main  # noqa: E402
-from mjredund.errors import ParameterError  # noqa: E402
 from mjredund.files import write_json  # noqa: E402
 from mjredund.model import DEFAULT_MODEL, Arm  # noqa: E402
 from mjredund.paper import PAPER_TOTALS  # noqa: E402
@@ -50,8 +50,13 @@ def run(model: str, modes, methods, seed: int, progress=True) -> list[dict]:
     return records
 
 
+def headers(planar: bool = True) -> list[str]:
+    """The table's columns: the paper's totals are the planar arm's, a column of the planar table alone."""
+    return HEADERS if planar else [h for h in HEADERS if not h.startswith("paper")]
+
+
 def rows(records: list[dict], planar: bool = True) -> list[list]:
-    """The table's rows; ``planar``: the paper's totals are the planar arm's, shown for it alone."""
+    """The table's rows, by :func:`headers`' columns."""
     modes = {r["clearance_mode"] for r in records}
     optimum = {mode: optimum_total([r for r in records if r["clearance_mode"] == mode]) for mode in modes}
     out = []
@@ -60,7 +65,7 @@ def rows(records: list[dict], planar: bool = True) -> list[list]:
         opt = optimum.get(r["clearance_mode"])
         out.append([
             r["method"], r["clearance_mode"],
-            PAPER_TOTALS.get(r["method"]) if r["clearance_mode"] == "ccp" and planar else None,
+            *([PAPER_TOTALS.get(r["method"]) if r["clearance_mode"] == "ccp" else None] if planar else []),
             # A method that stopped part-way has a shorter path: no gap to the optimum's whole circle.
             round(total, 2), round(total / opt, 3) if opt and r["success"] else None,
             round(r["max_position_error"] * 1e3, 4), round(np.degrees(r["max_orientation_error"]), 4),
@@ -81,20 +86,20 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.json is not None:
         check_output_file(args.json, "--json")
-    planar = isinstance(load_any(args.model), Arm)
-    if args.readme and not planar:
-        raise ParameterError("--readme writes the planar arm's reproduction table; drop it for a spatial arm")
+    arm = load_any(args.model)
+    planar = isinstance(arm, Arm)
     records = run(args.model, CLEARANCE_MODES, list(METHODS), args.seed)
-    table = rows(records, planar)
-    print(text_table(HEADERS, table))
+    table, columns = rows(records, planar), headers(planar)
+    print(text_table(columns, table))
     if args.json:
         write_json(args.json, records)
     if args.readme:
         failures = [f"- {r['method']} ({r['clearance_mode']}): {r['message']}" for r in records if not r["success"]]
         notes = ("\n\nWhere a method failed, the walk stopped it at the first requirement it broke:\n\n"
                  + "\n".join(failures)) if failures else ""
-        write_readme_block(ROOT / "README.md", "reproduction", markdown_table(HEADERS, table) + notes)
-        print("README.md: reproduction table updated")
+        block = "reproduction" if planar else f"reproduction-{arm.name}"
+        write_readme_block(ROOT / "README.md", block, markdown_table(columns, table) + notes)
+        print(f"README.md: {block} table updated")
     return 1 if report_failures(records) else 0
 
 

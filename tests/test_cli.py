@@ -221,6 +221,21 @@ def test_compare_names_each_failure_on_stderr_and_writes_the_readme_only_when_as
     assert "old table" not in text and "| gpm-rpf | links |" in text and failed[0]["message"] in text
 
 
+def test_compare_on_a_spatial_arm_writes_its_own_table_without_the_papers_column(capsys, tmp_path, monkeypatch):
+    compare = _load_script("compare")
+    planar = "<!-- reproduction:start -->\nplanar table\n<!-- reproduction:end -->\n"
+    readme = tmp_path / "README.md"
+    readme.write_text(planar + "<!-- reproduction-panda:start -->\nold\n<!-- reproduction-panda:end -->\n")
+    monkeypatch.setattr(compare, "ROOT", tmp_path)
+    monkeypatch.setattr(compare, "METHODS", {"ejm": None})
+    assert compare.main(["--model", str(ROOT / "models" / "panda.xml"), "--readme"]) == 0
+    text = readme.read_text()
+    assert text.startswith(planar) and "old" not in text
+    block = text.split("<!-- reproduction-panda:start -->")[1]
+    assert "paper" not in block and "| ejm | ccp |" in block and "| ejm | links |" in block
+    assert "README.md: reproduction-panda table updated" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("tool", ["run", "verify", "sweep", "report"])
 def test_each_tool_under_the_mjredund_command_names_itself_so(capsys, tool):
     from mjredund import commands
