@@ -110,7 +110,6 @@ def test_a_failing_method_on_the_panda_exits_1_with_its_line(capsys, tmp_path):
     (("<option ", '<size memory="1G"/>\n  <option '), [],
      "run.py: error: the model asks for 1024 MiB per simulation state (<size memory=... nuserdata=...>); at most "
      "64 MiB"),
-    (("", ""), ["--method", "mink"], "run.py: error: mink is written for the planar arm, panda is a spatial one"),
 ])
 def test_bad_input_on_a_spatial_arm_is_one_line_exit_2_and_writes_nothing(capsys, tmp_path, edit, extra, message):
     model = tmp_path / "panda.xml"
@@ -134,7 +133,7 @@ def test_all_methods_on_a_spatial_arm_leave_out_those_written_for_the_planar_one
     code, out, err = _call(capsys, cli.main, "--model", MODELS / "iiwa.xml", "--method", "all", "--no-sim",
                            "--json", tmp_path / "all.json")
     records = json.loads((tmp_path / "all.json").read_text())
-    assert [r["method"] for r in records] == ["gpm-mxdc", "gpm-rpf", "ejm", "ga", "pink"]
+    assert [r["method"] for r in records] == ["gpm-mxdc", "gpm-rpf", "ejm", "ga", "mink", "pink"]
     assert "optimal: skipped: optimal is written for the planar arm, iiwa is a spatial one\n" in err
     assert code == 1
     assert err.endswith("ga: FAILED: step 29: joint 6 leaves its range [-2.094, 2.094] rad (-2.098 rad)\n")

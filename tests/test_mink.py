@@ -22,9 +22,10 @@ from mjredund.task import Problem
 def test_the_planning_copy_guards_link_1_and_the_user_model_is_untouched(arm):
     ngeom = arm.model.ngeom
     model = mink_ik.planning_model(arm)
-    pairs = mink.CollisionAvoidanceLimit(model, [([f"link{i + 1}" for i in range(arm.n - 1)], [mink_ik.OBSTACLE])])
+    pairs = mink.CollisionAvoidanceLimit(model, [([f"link{i + 1}" for i in range(arm.n - 1)], ["obstacle"])])
     names = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) for pair in pairs.geom_id_pairs for g in pair}
-    assert names == {"link1", "link2", "link3", mink_ik.OBSTACLE}
+    assert names == {"link1", "link2", "link3", "obstacle"}
+    assert model.body(mink_ik.OBSTACLE.format("obstacle")).mocapid[0] >= 0
     # On the model as given, mink drops link 1 (its parent, the world, holds the obstacle).
     given = mink.CollisionAvoidanceLimit(arm.model, [(["link1", "link2", "link3"], ["obstacle"])])
     assert len(given.geom_id_pairs) == 2
@@ -36,7 +37,7 @@ def test_the_planning_copy_measures_what_the_task_measures(arm):
     radius (the CCP's d_p) in the copy equal the task's closed forms."""
     model = mink_ik.planning_model(arm)
     data = mujoco.MjData(model)
-    obstacle = model.geom(mink_ik.OBSTACLE).id
+    obstacle = model.geom("obstacle").id
     links = [model.geom(f"link{i + 1}").id for i in range(arm.n - 1)]
     spheres = [model.geom(mink_ik.CCP_GEOM.format(i + 1)).id for i in range(len(arm.ccp_site_ids))]
     for qt in np.random.default_rng(3).uniform(-np.pi, np.pi, (50, arm.n)):
@@ -49,6 +50,16 @@ def test_the_planning_copy_measures_what_the_task_measures(arm):
         assert np.allclose(np.array(d_links)[clear], closed[clear], atol=1e-9)
         assert np.allclose(d_ccp, clearance.ccp_distances(arm, qt), atol=1e-9)
         assert np.allclose(data.site("ee").xpos[:2], kinematics.tool_pose(arm, qt)[:2], atol=1e-12)
+
+
+@pytest.mark.parametrize(("mode", "message", "total"), [
+    ("ccp", "step 104: CCP 2 is 13.96 mm from the obstacle, needs ≥ 15 mm", 12.15),
+    ("links", "step 101: link 3 is 9.18 mm from the obstacle, needs ≥ 10 mm", 11.92)])
+def test_the_seed_task_figures_of_the_module_docstring(arm, mode, message, total):
+    result = mink_ik.solve(Problem(arm, mode))
+    assert result.message == message
+    assert round(float(np.abs(np.diff(result.q, axis=0)).sum()), 2) == total
+    assert result.iterations.max() == 1
 
 
 def test_defaults_are_minks_own_where_it_has_one():

@@ -70,8 +70,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("ga", ga.solve, ga.GAParams, stochastic=True),
     # The optimum searches the closed-form self-motion curves, which exist for one degree of redundancy.
     Method("optimal", optimal.solve, optimal.OptimalParams, paper=False, scores_others=True, needs_redundancy=1),
-    # mink's tasks are set up from the planar arm's obstacle and references.
-    Method("mink", mink_ik.solve, mink_ik.MinkParams, paper=False, planar_only=True),
+    Method("mink", mink_ik.solve, mink_ik.MinkParams, paper=False),
     Method("pink", pink_ik.solve, pink_ik.PinkParams, paper=False),
 )}
 
