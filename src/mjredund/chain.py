@@ -130,16 +130,19 @@ def _rotation(axis: np.ndarray, angle) -> np.ndarray:
     return np.eye(3) + s[..., None, None] * k + (1.0 - c)[..., None, None] * (k @ k)
 
 
-def frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """At joint angles ``q`` (..., n) [rad]: each joint's world anchor (..., n, 3) [m] and axis (..., n, 3),
-    and the tool's world position (..., 3) [m] and rotation (..., 3, 3). A batch of configurations is one
-    pass of stacked products (the verifier takes the pose of every physics sample), with the same
-    rounding as one configuration at a time."""
+def _pass(chain: Chain, q: np.ndarray, bodies: bool):
+    """The one pass down the chain at ``q`` (..., n): anchors, axes, the last body's frame (p, r) and, if
+    ``bodies``, every body's world frame after its joint turned (positions (..., B, 3), rotations
+    (..., B, 3, 3)). A batch of configurations is one pass of stacked products, with the same rounding as
+    one configuration at a time."""
     q = np.asarray(q, dtype=float)
     lead = q.shape[:-1]
     p, r = np.zeros(lead + (3,)), np.broadcast_to(np.eye(3), lead + (3, 3))
     anchors, axes = np.empty(lead + (chain.n, 3)), np.empty(lead + (chain.n, 3))
-    for b in range(len(chain.body_ids)):
+    count = len(chain.body_ids)
+    body_pos = np.empty(lead + (count, 3)) if bodies else None
+    body_rot = np.empty(lead + (count, 3, 3)) if bodies else None
+    for b in range(count):
         p = p + r @ chain.pos[b]
         r = r @ chain.rot[b]
         i = chain.joint[b]
@@ -148,7 +151,24 @@ def frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
             r = r @ _rotation(chain.axis[i], q[..., i] - chain.qpos0[i])
             p = a - r @ chain.anchor[i]  # the anchor stays where it is while the body turns about it
             anchors[..., i, :], axes[..., i, :] = a, r @ chain.axis[i]
+        if bodies:
+            body_pos[..., b, :], body_rot[..., b, :, :] = p, r
+    return anchors, axes, p, r, body_pos, body_rot
+
+
+def frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """At joint angles ``q`` (..., n) [rad]: each joint's world anchor (..., n, 3) [m] and axis (..., n, 3),
+    and the tool's world position (..., 3) [m] and rotation (..., 3, 3). Stacks of configurations are
+    taken in one pass (the verifier takes the pose of every physics sample)."""
+    anchors, axes, p, r, _, _ = _pass(chain, q, False)
     return anchors, axes, p + r @ chain.tool_pos, r @ chain.tool_rot
+
+
+def body_frames(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every body of the chain's world frame at ``q`` (..., n) [rad]: positions (..., B, 3) [m] and
+    rotations (..., B, 3, 3), B = len(chain.body_ids), in chain order."""
+    _, _, _, _, pos, rot = _pass(chain, q, True)
+    return pos, rot
 
 
 def tool_frame(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

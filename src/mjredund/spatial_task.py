@@ -244,18 +244,6 @@ class SpatialArm:
         return obstacles.read_obstacles(self.model, data, self.obstacle_geom_ids)
 
     @cached_property
-    def _carriers(self) -> list[chain.Chain]:
-        """For each body of the chain, the chain cut after it with its tool at the body's own frame."""
-        c = self.chain
-        out = []
-        for b in range(len(c.body_ids)):
-            m = int(np.count_nonzero(c.joint[: b + 1] >= 0))
-            out.append(chain.Chain(c.body_ids[: b + 1], c.pos[: b + 1], c.rot[: b + 1], c.joint[: b + 1],
-                                   c.joint_ids[:m], c.qpos_adr[:m], c.anchor[:m], c.axis[:m], c.qpos0[:m],
-                                   -1, np.zeros(3), np.eye(3)))
-        return out
-
-    @cached_property
     def _local(self) -> tuple[list[tuple[int, np.ndarray, np.ndarray, float]], list[tuple[int, np.ndarray]]]:
         """Each guarded link capsule and then the tool's as (chain body, segment ends in the body's frame,
         radius), each CCP as (chain body, position in the body's frame)."""
@@ -271,17 +259,20 @@ class SpatialArm:
         return caps, points
 
     def _placed(self, q: np.ndarray) -> tuple[list[tuple[np.ndarray, np.ndarray, float]], list[np.ndarray]]:
-        """At one configuration ``q`` (n,): each measured capsule's world segment ends and radius, each CCP's
-        world position (chain.py's kinematics)."""
-        frames = [chain.tool_frame(sub, q[: sub.n]) for sub in self._carriers]
+        """At configurations ``q`` (T, n): each measured capsule's world segment ends (T, 3) and radius, each
+        CCP's world positions (T, 3) (chain.py's kinematics, every body's frame in one pass)."""
+        pos, rot = chain.body_frames(self.chain, q)
         caps, points = self._local
-        segments = [(frames[b][0] + frames[b][1] @ a, frames[b][0] + frames[b][1] @ e, r) for b, a, e, r in caps]
-        return segments, [frames[b][0] + frames[b][1] @ p for b, p in points]
+        segments = [(pos[:, b] + rot[:, b] @ a, pos[:, b] + rot[:, b] @ e, r) for b, a, e, r in caps]
+        return segments, [pos[:, b] + rot[:, b] @ p for b, p in points]
 
     def _each(self, q: np.ndarray, one) -> np.ndarray:
         """``one(segments, points)`` at every configuration of ``q (..., n)``, as an array ``(..., k)``."""
         q = np.asarray(q, dtype=float)
-        out = np.array([one(*self._placed(qi)) for qi in q.reshape(-1, self.n)])
+        flat = q.reshape(-1, self.n)
+        segments, points = self._placed(flat)
+        out = np.array([one([(a[i], e[i], r) for a, e, r in segments], [p[i] for p in points])
+                        for i in range(len(flat))])
         return out.reshape(q.shape[:-1] + out.shape[1:])
 
     def link_distances(self, q: np.ndarray) -> np.ndarray:
