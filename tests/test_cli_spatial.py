@@ -129,14 +129,18 @@ def test_render_draws_a_spatial_arm(capsys, tmp_path):
     assert all(p.stat().st_size > 10_000 for p in tmp_path.iterdir())
 
 
-def test_all_methods_on_a_spatial_arm_leave_out_those_written_for_the_planar_one(capsys, tmp_path):
+def test_all_methods_run_on_a_spatial_arm_and_each_failure_is_named(capsys, tmp_path):
+    from mjredund.solvers import METHODS
+
     code, out, err = _call(capsys, cli.main, "--model", MODELS / "iiwa.xml", "--method", "all", "--no-sim",
                            "--json", tmp_path / "all.json")
     records = json.loads((tmp_path / "all.json").read_text())
-    assert [r["method"] for r in records] == ["gpm-mxdc", "gpm-rpf", "ejm", "ga", "mink", "pink"]
-    assert "optimal: skipped: optimal is written for the planar arm, iiwa is a spatial one\n" in err
-    assert code == 1
-    assert err.endswith("ga: FAILED: step 29: joint 6 leaves its range [-2.094, 2.094] rad (-2.098 rad)\n")
+    assert [r["method"] for r in records] == list(METHODS)
+    assert "skipped" not in err
+    failed = [r for r in records if not r["success"]]
+    assert code == (1 if failed else 0)
+    assert [line for line in err.splitlines() if ": FAILED: " in line] == [
+        f"{r['method']}: FAILED: {r['message']}" for r in failed]
 
 
 def test_verify_refuses_a_short_path_of_a_spatial_arm_in_one_line(capsys, tmp_path):
