@@ -6,12 +6,11 @@ from __future__ import annotations
 import dataclasses
 import json
 from pathlib import Path
-from types import SimpleNamespace
 
 import pytest
 from conftest import SEED_XML, five_link_xml
 
-from mjredund import solvers, sweep, table
+from mjredund import solvers, suites, sweep, table
 from mjredund.cli import main
 
 SHORT = SEED_XML.replace('name="contour_steps" data="120"', 'name="contour_steps" data="20"')
@@ -53,9 +52,10 @@ def test_applies_to_reads_the_declared_redundancy(registry):
 
 
 def test_the_sweep_runs_a_method_for_one_redundancy_on_four_joint_tasks_only(registry):
-    tasks = [SimpleNamespace(task_id="four", n_joints=4), SimpleNamespace(task_id="five", n_joints=5)]
+    tasks = [suites.Task("four", SHORT, 4), suites.Task("five", FIVE_SHORT, 5)]
+    name = {t.task_id: t.name for t in tasks}
     cases = sweep.plan_cases(tasks, [NAME, "gpm-rpf"], ["ccp"], [0, 1], {})
-    assert sorted((c.task_id, c.method) for c in cases) == [
+    assert sorted((name[c.task_id], c.method) for c in cases) == [
         ("five", "gpm-rpf"), ("four", "gpm-rpf"), ("four", NAME)]
 
 

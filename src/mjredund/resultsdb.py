@@ -15,7 +15,12 @@ from pathlib import Path
 from mjredund.errors import MjRedundError
 
 # 2: runs.failure_kind and runs.sim_failure_kind (the names of mjredund.failures.FailureKind).
-SCHEMA_VERSION = 2
+# 3: tasks.arm (a spatial arm's model name).
+SCHEMA_VERSION = 3
+# The columns each version added to the one before, by the older version: a database of that version is
+# read as it is (the columns read as NULL) and brought up to date by create(). Version 2 could sweep only
+# the planar arm, so NULL is each of its tasks' arm.
+UPGRADES = {2: (("tasks", "arm", "TEXT"),)}
 
 # Figures of the result record stored as columns, in the record's units; with --sim also SIM_COLUMNS.
 RUN_FIGURES = (
@@ -55,8 +60,9 @@ CREATE TABLE IF NOT EXISTS tasks (
   model TEXT NOT NULL,               -- the MJCF text itself
   optimum_ccp REAL,                  -- least Σ|Δθ| [rad] in ccp mode; NULL where none exists or unknown
   optimum_links REAL,
-  feasible_ccp INTEGER,              -- 1 / 0 where known (n = 4), else NULL
-  feasible_links INTEGER
+  feasible_ccp INTEGER,              -- 1 / 0 where known (the optimum runs on the task), else NULL
+  feasible_links INTEGER,
+  arm TEXT                           -- a spatial arm's model name (<mujoco model=…>); NULL: the planar arm
 );
 CREATE TABLE IF NOT EXISTS runs (
   run_key TEXT PRIMARY KEY,          -- sha256 of task_id, method, mode, seed, canonical params, version
@@ -103,9 +109,24 @@ def _columns() -> dict[str, frozenset[str]]:
         con.close()
 
 
+def _readable() -> list[int]:
+    """The schema versions this version reads: its own and those it upgrades (UPGRADES)."""
+    return sorted({SCHEMA_VERSION, *UPGRADES})
+
+
+def _added_since(version: int) -> dict[str, set[str]]:
+    """The columns of each table that databases of ``version`` lack (UPGRADES)."""
+    out: dict[str, set[str]] = {}
+    for v in range(version, SCHEMA_VERSION):
+        for table, column, _ in UPGRADES[v]:
+            out.setdefault(table, set()).add(column)
+    return out
+
+
 def _kind(con: sqlite3.Connection, path: Path) -> str:
-    """"ours" for a results database of this schema, "empty" for a database with nothing in it; any other
-    is MjRedundError (a file that is no database, another schema, or another program's tables)."""
+    """"ours" for a results database of this schema, "older" for one of a version it upgrades (UPGRADES),
+    "empty" for a database with nothing in it; any other is MjRedundError (a file that is no database,
+    another schema, or another program's tables)."""
     try:
         version = con.execute("PRAGMA user_version").fetchone()[0]
         objects = con.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]
@@ -117,14 +138,21 @@ def _kind(con: sqlite3.Connection, path: Path) -> str:
         return "empty"
     if len(have) < len(_columns()):
         raise MjRedundError(f"{path}: not a results database (no tasks and runs tables)")
-    if version != SCHEMA_VERSION:
+    if version not in _readable():
         raise MjRedundError(f"{path}: results database of schema version {version}, this version reads "
-                            f"{SCHEMA_VERSION}; {_what_to_do(version)}")
+                            f"{' or '.join(map(str, _readable()))}; {_what_to_do(version)}")
+    added = _added_since(version)
     for table, columns in _columns().items():
-        if missing := sorted(columns - have[table]):
+        if missing := sorted(columns - added.get(table, set()) - have[table]):
             raise MjRedundError(f"{path}: not a results database (its table {table} has no column "
                                 f"{', '.join(missing[:3])}{', …' if len(missing) > 3 else ''})")
-    return "ours"
+    return "ours" if version == SCHEMA_VERSION else "older"
+
+
+def has_column(con: sqlite3.Connection, table: str, column: str) -> bool:
+    """Whether ``table`` has ``column``: a database read as it is, of an older version (UPGRADES), may lack
+    one."""
+    return any(r[1] == column for r in con.execute(f"PRAGMA table_info({table})"))
 
 
 def _connect_read_only(path: Path) -> sqlite3.Connection:
@@ -180,7 +208,11 @@ def create(path: str | Path) -> sqlite3.Connection:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     con = sqlite3.connect(str(path))
     con.execute("PRAGMA journal_mode=WAL")
+    version = con.execute("PRAGMA user_version").fetchone()[0]
     with con:
+        for v in range(version, SCHEMA_VERSION) if version in UPGRADES else ():
+            for table, column, kind in UPGRADES[v]:
+                con.execute(f"ALTER TABLE {table} ADD COLUMN {column} {kind}")
         con.executescript(SCHEMA)
         con.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
     return con

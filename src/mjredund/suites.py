@@ -25,7 +25,7 @@ from mjredund import kinematics, selfmotion
 from mjredund.cli_support import one_line
 from mjredund.errors import MjRedundError, ModelError
 from mjredund.files import read_text
-from mjredund.model import MAX_CONTOUR_STEPS, Arm, load_arm, load_arm_from_string
+from mjredund.model import MAX_CONTOUR_STEPS, Arm, load_arm_from_string
 from mjredund.requirements import REQUIREMENTS
 from mjredund.task import pose_error, references, wrap_angle
 
@@ -73,13 +73,25 @@ class Task:
     # Per mode: whether any path meets the mode's requirement, and the least Σ|Δθ| [rad] of one.
     feasible: dict[str, bool] = field(default_factory=dict)
     optimum: dict[str, float | None] = field(default_factory=dict)
+    spatial_arm: str | None = None  # a spatial arm's model name (<mujoco model=…>); None: the planar arm
+    # method -> why it cannot run on the task (None: it can); asked once, the model is compiled for it.
+    _why_not: dict[str, str | None] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def task_id(self) -> str:
         return hashlib.sha256(self.model.encode()).hexdigest()
 
-    def arm(self) -> Arm:
-        return load_arm_from_string(self.model, self.name)
+    def arm(self):
+        """The task's planar :class:`~mjredund.model.Arm` or :class:`~mjredund.spatial_task.SpatialArm`."""
+        return arm_from_text(self.model, self.name)
+
+    def why_not(self, method: str) -> str | None:
+        """Why ``method`` cannot run on the task (:func:`mjredund.arms.why_not`), in words; None where it can."""
+        if method not in self._why_not:
+            from mjredund.arms import problem_for, why_not
+
+            self._why_not[method] = why_not(method, problem_for(self.arm()))
+        return self._why_not[method]
 
 
 @dataclass(frozen=True)
@@ -497,7 +509,7 @@ def task_feasibility(task: Task) -> None:
     """Fill ``task.feasible`` and ``task.optimum`` for both modes where the optimum applies."""
     from mjredund.sweep import feasibility_of, optimum_applies  # the sweep's one path from a method to its figures
 
-    if not optimum_applies(task.n_joints):
+    if not optimum_applies(task):
         return
     arm = task.arm()
     for mode, (ok, best) in feasibility_of(arm).items():
@@ -507,16 +519,36 @@ def task_feasibility(task: Task) -> None:
 
 # ------------------------------------------------------------------------------------------------ input
 
+def arm_from_text(xml: str, name: str = "<string>"):
+    """:func:`mjredund.arms.load_any` of MJCF text: the planar Arm or a spatial arm, by the same rule."""
+    import mujoco
+
+    from mjredund.arms import is_spatial
+    from mjredund.model import _compile, _read_arm, _scan
+    from mjredund.spatial_task import spatial_arm
+
+    model = _compile(mujoco.MjSpec.from_string, xml, name, _scan(xml, Path.cwd(), name))
+    return spatial_arm(model, name) if is_spatial(model) else _read_arm(model, name)
+
+
 def task_from_file(path: Path, suite: str | None = None) -> Task:
-    """A task read from one MJCF file, validated; the model must be self-contained (no includes)."""
-    arm = load_arm(path)
+    """A task read from one MJCF file (the planar arm or a spatial one, :func:`mjredund.arms.load_any`),
+    validated; the model must be self-contained (no includes)."""
+    from mjredund.arms import load_any
+
+    arm = load_any(path)
     text = path.read_text()
     try:
-        load_arm_from_string(text, path.name)
+        arm_from_text(text, path.name)
     except ModelError as exc:
         raise ModelError(f"{path}: a sweep stores the model's text, which must load on its own "
                          f"(no relative includes or assets): {exc}") from None
-    return Task(path.stem, text, arm.n, suite)
+    return Task(path.stem, text, arm.n, suite, spatial_arm=None if isinstance(arm, Arm) else model_name(arm.model))
+
+
+def model_name(model) -> str:
+    """The name a compiled model gives itself (``<mujoco model=…>``): the first of MuJoCo's names."""
+    return bytes(model.names).split(b"\0", 1)[0].decode()
 
 
 def load_tasks(spec: str | Path,

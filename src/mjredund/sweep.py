@@ -45,7 +45,7 @@ from mjredund import process, resultsdb
 from mjredund.cli_support import one_line
 from mjredund.errors import MjRedundError
 from mjredund.failures import STATUS_KINDS
-from mjredund.task import CLEARANCE_MODES, Problem
+from mjredund.task import CLEARANCE_MODES
 
 try:
     VERSION = metadata.version("mjredund")
@@ -90,29 +90,33 @@ def is_stochastic(method: str) -> bool:
 
 def plan_cases(tasks: Sequence, methods: Sequence[str], modes: Sequence[str], seeds: Sequence[int],
                grids: dict[str, list[dict[str, Any]]]) -> list[Case]:
-    """The product of the sweep, tasks outermost; a method written for another redundancy than a task's
-    (the optimum: r = 1) is left out on it, and a deterministic method runs once per task, mode and
-    parameter set."""
-    from mjredund.selfmotion import redundancy
-    from mjredund.solvers import get_method
-
-    def applies(task, method: str) -> bool:
-        return get_method(method).applies_to(redundancy(task.n_joints))
-
+    """The product of the sweep, tasks outermost; a method that cannot run on a task (``Task.why_not``,
+    :func:`mjredund.arms.why_not`: written for another redundancy, or for the planar arm only) is left out
+    on it, and a deterministic method runs once per task, mode and parameter set."""
     size = sum(len(modes) * (len(seeds) if is_stochastic(m) else 1) * len(grids.get(m, [{}]))
-               for t in tasks for m in methods if applies(t, m))
+               for t in tasks for m in methods if t.why_not(m) is None)
     if size > MAX_CASES:
         raise MjRedundError(f"the sweep has {size} cases, above the {MAX_CASES} one sweep may run; split it")
     cases = []
     for task in tasks:
         for method in methods:
-            if not applies(task, method):
+            if task.why_not(method) is not None:
                 continue
             for mode in modes:
                 for seed in (seeds if is_stochastic(method) else [None]):
                     for overrides in grids.get(method, [{}]):
                         cases.append(Case(task.task_id, method, mode, seed, canonical_params(overrides)))
     return cases
+
+
+def left_out(tasks: Sequence, methods: Sequence[str]) -> dict[str, list[str]]:
+    """Per method that cannot run on some of the tasks: why, once per task it is left out on
+    (:func:`plan_cases`)."""
+    out: dict[str, list[str]] = {}
+    for method in methods:
+        if whys := [w for t in tasks if (w := t.why_not(method)) is not None]:
+            out[method] = whys
+    return out
 
 
 # ------------------------------------------------------------------------------------------ worker side
@@ -131,13 +135,14 @@ class WorkerCache:
         self._lock = threading.Lock()  # a Dask worker's threads share their worker's cache
 
     def arm(self, task_id: str, name: str, model: str):
-        """The task's compiled model, loaded once while it is among the last used."""
-        from mjredund.model import load_arm
+        """The task's arm, planar or spatial (:func:`mjredund.arms.load_any`), loaded once while it is among
+        the last used."""
+        from mjredund.arms import load_any
 
         with self._lock:
             arm = self._arms.get(task_id)
             if arm is None:
-                arm = self._arms[task_id] = load_arm(self._task_file(task_id, name, model))
+                arm = self._arms[task_id] = load_any(self._task_file(task_id, name, model))
                 while len(self._arms) > _ARM_CACHE_SIZE:
                     self._arms.popitem(last=False)
             else:
@@ -180,9 +185,9 @@ def import_plugins(modules: Iterable[str]) -> None:
 
 
 def _problem(arm, mode: str):
-    from mjredund.task import Problem
+    from mjredund.arms import problem_for  # run.py's task on either arm
 
-    return Problem(arm, mode)
+    return problem_for(arm, mode)
 
 
 def _params(method: str, overrides: dict[str, Any]):
@@ -201,15 +206,16 @@ def optimum_method():
     return next(m for m in METHODS.values() if m.scores_others)
 
 
-def optimum_applies(n_joints: int) -> bool:
-    """Whether the optimum runs on a planar contour task of an ``n_joints`` arm (its redundancy r = n − 3)."""
-    return optimum_method().applies_to(n_joints - len(Problem.rows))
+def optimum_applies(task) -> bool:
+    """Whether the optimum runs on ``task`` (a :class:`mjredund.suites.Task`, its ``why_not``): one degree of
+    redundancy, on an arm it is written for."""
+    return task.why_not(optimum_method().name) is None
 
 
 def feasibility_of(arm, modes: Sequence[str] = CLEARANCE_MODES) -> dict[str, tuple[bool, float | None]]:
     """Per clearance mode: whether a path meets the mode's requirement, and the least Σ|Δθ| [rad] of one
-    (the optimum's, :func:`optimum_method`, its figures recomputed like any method's). Only for arms
-    :func:`optimum_applies` to."""
+    (the optimum's, :func:`optimum_method`, its figures recomputed like any method's). Only for the arms of
+    the tasks :func:`optimum_applies` to."""
     from mjredund.results import run_method
 
     out = {}
@@ -658,8 +664,8 @@ def _open(path) -> Any:
 def _store_tasks(con, tasks: Sequence) -> None:
     with con:
         for t in tasks:
-            con.execute("INSERT OR IGNORE INTO tasks (task_id, name, suite, n_joints, model) VALUES (?, ?, ?, ?, ?)",
-                        (t.task_id, t.name, t.suite, t.n_joints, t.model))
+            con.execute("INSERT OR IGNORE INTO tasks (task_id, name, suite, n_joints, model, arm) "
+                        "VALUES (?, ?, ?, ?, ?, ?)", (t.task_id, t.name, t.suite, t.n_joints, t.model, t.spatial_arm))
             if t.feasible:
                 _store_feasibility(con, t.task_id, {m: (t.feasible[m], t.optimum.get(m)) for m in t.feasible})
 
@@ -739,8 +745,9 @@ def run_sweep(db_path, tasks: Sequence, cases: Sequence[Case], pool, *, simulate
               feasibility: bool = True, on_row: Callable[[dict], None] | None = None) -> Outcome:
     """Run every case not yet in the database at ``db_path`` on ``pool`` and write one row each.
 
-    Then the feasibility of every four-joint task not yet known (``feasibility=False`` skips it): read
-    from the task's optimal runs where the sweep has them, else computed on the pool, once per task.
+    Then the feasibility of every task the optimum applies to (:func:`optimum_applies`) not yet known
+    (``feasibility=False`` skips it): read from the task's optimal runs where the sweep has them, else
+    computed on the pool, once per task.
     ``on_row`` sees each row after its commit. KeyboardInterrupt propagates; every committed row stays.
     """
     by_id = {t.task_id: t for t in tasks}
@@ -777,8 +784,8 @@ def _fill_feasibility(con, by_id: dict, pool, progress: bool) -> int:
     """Feasibility and optimum of the tasks the optimum applies to that lack them, per mode; how many were
     filled."""
     unknown = [(tid, mode) for mode in CLEARANCE_MODES
-               for (tid, n) in con.execute(f"SELECT task_id, n_joints FROM tasks WHERE feasible_{mode} IS NULL")
-               if tid in by_id and optimum_applies(n)]
+               for (tid,) in con.execute(f"SELECT task_id FROM tasks WHERE feasible_{mode} IS NULL")
+               if tid in by_id and optimum_applies(by_id[tid])]
     if not unknown:
         return 0
     # The optimum's own runs answer it: defaults, no simulation (whose verdict is the motion's), this

@@ -28,7 +28,8 @@ PROG = "sweep.py"
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     p = OneLineParser(prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--tasks", required=True, metavar="T",
-                   help="a suite file (.toml), a folder of MJCF models, or one MJCF model")
+                   help="a suite file (.toml), a folder of MJCF models, or one MJCF model; the planar arm or a "
+                        "spatial one (a model with the custom numeric contour_height, e.g. models/panda.xml)")
     p.add_argument("--methods", default="all", metavar="LIST",
                    help="comma-separated method names, or all (default: all)")
     p.add_argument("--modes", default=",".join(CLEARANCE_MODES), metavar="LIST",
@@ -179,13 +180,20 @@ def _plan(args: argparse.Namespace, methods, modes, seeds, grids, say) -> tuple[
 
     tasks, gen = suites.load_tasks(args.tasks, progress=say)
     if args.sim:
+        from mjredund.arms import task_steps
         from mjredund.simulate import check_step_time
 
         for t in tasks:
-            check_step_time(args.step_time, t.arm().model.opt.timestep)
+            arm = t.arm()
+            check_step_time(args.step_time, arm.model.opt.timestep, task_steps(arm))  # as run.py checks it
     cases = sweep.plan_cases(tasks, methods, modes, seeds, grids)
+    skipped = sweep.left_out(tasks, methods)
     if not cases:
-        raise ParameterError("the sweep has no cases (the optimum needs four-joint tasks)")
+        whys = list(dict.fromkeys(w for ws in skipped.values() for w in ws))
+        raise ParameterError("the sweep has no cases: " + "; ".join(whys[:3]) + ("; …" if len(whys) > 3 else ""))
+    for method, whys in skipped.items():  # as run.py --method all says it of a method it leaves out
+        say(f"{method}: skipped on {len(whys)} of {len(tasks)} tasks: {whys[0]}"
+            + (f" (and {len(set(whys)) - 1} other reasons)" if len(set(whys)) > 1 else ""))
     if gen is not None and gen.rejected:
         say(f"suite: {len(gen.tasks)} tasks from {gen.draws} draws; thrown away "
             f"{gen.rejected_fraction:.0%}: " + ", ".join(f"{n} {why}" for why, n in gen.rejected.items()))
