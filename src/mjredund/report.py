@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from mjredund import resultsdb
 from mjredund.errors import MjRedundError
 from mjredund.failures import FailureKind
 from mjredund.table import markdown_table, markdown_text
@@ -109,6 +110,7 @@ class ReportData:
     sweeps: list[dict[str, Any]]  # method, key, rows
     methods: list[str] = field(default_factory=list)
     modes: list[str] = field(default_factory=list)
+    arms: dict[str, int] = field(default_factory=dict)  # spatial arm's model name -> its tasks with runs
 
 
 def collect(con: sqlite3.Connection, source: str = "") -> ReportData:
@@ -132,11 +134,29 @@ def _collect(con: sqlite3.Connection, source: str) -> ReportData:
               "methods": len(methods)}
     versions = [r[0] for r in con.execute("SELECT DISTINCT version FROM runs ORDER BY version")]
     gap, gap_values = _gap(con, groups)
-    seeds, seed_totals = _seeds(con, groups)
+    label = _task_label_sql(con)
+    seeds, seed_totals = _seeds(con, groups, label)
     step, step_values = _step_time(con, groups)
     return ReportData(source, counts, versions, groups, _summary(con, groups), gap, gap_values, seeds,
-                      seed_totals, step, step_values, _success_map(con), _head_to_head(con, modes),
-                      _sweeps(con), methods, modes)
+                      seed_totals, step, step_values, _success_map(con, label), _head_to_head(con, modes),
+                      _sweeps(con), methods, modes, _arms(con))
+
+
+def _task_label_sql(con: sqlite3.Connection) -> str:
+    """The SQL expression of a task's label in the task columns (``tasks`` as ``t``): its name, with a
+    spatial arm's model name beside it (the name alone where the two are the same)."""
+    if not resultsdb.has_column(con, "tasks", "arm"):  # an older database: planar tasks only
+        return "t.name"
+    return ("CASE WHEN t.arm IS NULL THEN t.name WHEN t.arm = t.name THEN t.name || ' (spatial)' "
+            "ELSE t.name || ' (' || t.arm || ', spatial)' END")
+
+
+def _arms(con: sqlite3.Connection) -> dict[str, int]:
+    """The spatial arms of the tasks with runs: model name -> tasks."""
+    if not resultsdb.has_column(con, "tasks", "arm"):
+        return {}
+    return dict(con.execute("SELECT arm, count(*) FROM tasks WHERE arm IS NOT NULL AND task_id IN "
+                            "(SELECT task_id FROM runs) GROUP BY arm ORDER BY arm"))
 
 
 def ordered(items: Sequence[str], preferred: Sequence[str]) -> list[str]:
@@ -213,7 +233,7 @@ WITH s AS (SELECT method FROM runs GROUP BY method HAVING count(seed) > 0),
                   MIN(CASE WHEN r.status = 'ok' THEN r.total_joint_displacement END) AS lo,
                   MAX(CASE WHEN r.status = 'ok' THEN r.total_joint_displacement END) AS hi
            FROM runs r JOIN s ON s.method = r.method GROUP BY r.method, r.mode, r.task_id, r.params)
-SELECT g.method, g.mode, t.name, g.params, g.n, g.ok, g.mean, g.lo, g.hi,
+SELECT g.method, g.mode, {label}, g.params, g.n, g.ok, g.mean, g.lo, g.hi,
        (SELECT SUM((r.total_joint_displacement - g.mean) * (r.total_joint_displacement - g.mean))
         FROM runs r WHERE r.method = g.method AND r.mode = g.mode AND r.task_id = g.task_id
         AND r.params = g.params AND r.status = 'ok') AS ss
@@ -221,10 +241,11 @@ FROM g JOIN tasks t ON t.task_id = g.task_id
 """
 
 
-def _seeds(con, groups):
-    """Per stochastic method (one whose runs carry seeds), mode, task and parameter set: totals over seeds."""
+def _seeds(con, groups, label: str):
+    """Per stochastic method (one whose runs carry seeds), mode, task (by ``label``, :func:`_task_label_sql`)
+    and parameter set: totals over seeds."""
     rows = []
-    for method, mode, task, params, n, ok, mean, lo, hi, ss in con.execute(_SEEDS_SQL):
+    for method, mode, task, params, n, ok, mean, lo, hi, ss in con.execute(_SEEDS_SQL.format(label=label)):
         sd = math.sqrt(ss / (ok - 1)) if ok and ok > 1 else None
         rows.append({"method": method, "mode": mode, "task": task, "params": params, "runs": n, "ok": ok,
                      "mean": mean, "sd": sd, "min": lo, "max": hi})
@@ -232,8 +253,9 @@ def _seeds(con, groups):
     rows.sort(key=lambda r: (rank[(r["method"], r["mode"])], r["task"], r["params"]))
     totals: dict[tuple[str, str], dict[str, np.ndarray]] = {}
     for g in dict.fromkeys((r["method"], r["mode"]) for r in rows):
-        got = con.execute("SELECT t.name, r.total_joint_displacement FROM runs r JOIN tasks t USING (task_id) "
-                          "WHERE r.method = ? AND r.mode = ? AND r.status = 'ok' ORDER BY t.name", g).fetchall()
+        got = con.execute(f"SELECT {label} AS label, r.total_joint_displacement FROM runs r JOIN tasks t USING "
+                          "(task_id) WHERE r.method = ? AND r.mode = ? AND r.status = 'ok' ORDER BY label",
+                          g).fetchall()
         names = np.array([x[0] for x in got], dtype=object)
         vals = np.array([x[1] for x in got], dtype=float)
         cut = np.flatnonzero(names[1:] != names[:-1]) + 1
@@ -256,11 +278,12 @@ def _step_time(con, groups):
     return rows, values
 
 
-def _success_map(con) -> list[dict[str, Any]]:
-    """One row per task, hardest first (least share of successful runs over all methods), then by name."""
+def _success_map(con, label: str) -> list[dict[str, Any]]:
+    """One row per task (named by ``label``, :func:`_task_label_sql`), hardest first (least share of
+    successful runs over all methods), then by name."""
     tasks: dict[str, dict[str, Any]] = {}
     for task_id, name, suite, method, mode, ok, n in con.execute(
-            "SELECT t.task_id, t.name, t.suite, r.method, r.mode, SUM(r.status = 'ok'), count(*) "
+            f"SELECT t.task_id, {label}, t.suite, r.method, r.mode, SUM(r.status = 'ok'), count(*) "
             "FROM runs r JOIN tasks t ON t.task_id = r.task_id GROUP BY t.task_id, r.method, r.mode"):
         row = tasks.setdefault(task_id, {"name": name, "suite": suite, "cells": {}, "ok": 0, "runs": 0})
         row["cells"][(method, mode)] = (ok, n)
@@ -552,7 +575,18 @@ def render_html(data: ReportData, secs: list[Section]) -> str:
 def _meta(data: ReportData) -> str:
     c = data.counts
     return (f"{data.source}: {c['runs']} runs of {c['methods']} methods on {c['tasks']} tasks, "
-            f"modes {', '.join(data.modes)}; mjredund {', '.join(data.versions)}")
+            f"modes {', '.join(data.modes)}; mjredund {', '.join(data.versions)}" + _arms_text(data))
+
+
+def _arms_text(data: ReportData) -> str:
+    """What the page says of the spatial arms' tasks, if it has any: every table and figure holds them
+    beside the planar ones, labelled with their arm (none of the figures is the planar arm's own)."""
+    if not data.arms:
+        return ""
+    arms = ", ".join(f"{a} ({n} task{'s' if n != 1 else ''})" for a, n in data.arms.items())
+    return (f". Spatial arms: {arms}; their tasks fix the tool's position and rotation (six rows) where a "
+            "planar one fixes (x, y, φ), and every table and figure holds them beside the planar tasks, "
+            "each labelled with its arm")
 
 
 def render_markdown(data: ReportData, secs: list[Section]) -> str:
