@@ -11,13 +11,18 @@ The programme's states at a step are every label at a grid of the parameter, spa
 [rad], those outside the joint ranges, without a solution or breaking the mode's whole requirement
 (``Requirement.planned_needs``, the planar optimum's: ccp, every CCP ≥ d0 and the guarded links ≥
 LINK_TOUCH_MARGIN; links, the guarded links ≥ d0, from the solver core's compiled guard distances)
-dropped; a transition is allowed when every joint moves ≤ MAX_JOINT_STEP. Where a label's state
-turns from allowed to dropped between two grid values, the point between them on the allowed side is
-bisected to 1/``_BISECTION_CELLS`` of the spacing and kept as one more state: a joint at its limit,
-the clearance boundary, and the fold where two labels meet (the Panda's labels end there in pairs,
-and a path that runs round the fold passes from one to the other only through such points). Closer
-boundary points are left to the refinement. So the grid optimum is the least-displacement path
-among these states, or the first step that no allowed path reaches (the failure names it and the grid).
+dropped; a transition is allowed when every joint moves ≤ MAX_JOINT_STEP. Two kinds of off-grid
+state join them. Where a label's state turns from allowed to dropped between two grid values, the
+point between them on the allowed side, bisected to 1/``_BISECTION_CELLS`` of the spacing: a joint at
+its limit, the clearance boundary, and the fold where two labels meet (the Panda's labels end there in
+pairs, and a path round the fold passes from one to the other only there). And every cell of a label
+whose ends differ by more than a quarter of the spacing in some joint is halved until they do not:
+beside a singular configuration or a fold the joints move fast while the parameter barely does, and
+there a grid alone leaves out the states a cheap path needs (on the Panda's flagship task the refined
+optimum of the grid alone was 12.916 rad from grids of 90 to 360 nodes, 0.81 rad above the 12.102
+that grids of 90 and 180 then agree on to 1e-9 rad). So the grid optimum is the least-displacement
+path among these states, or the first step that no allowed path reaches (the failure names it and the
+grid).
 
 The refinement re-runs the programme in a tube: at each step the parameter ± ``tube`` nodes of a
 finer spacing around the path's, every label, the path's own state kept whatever the rounding, so
@@ -29,8 +34,9 @@ sampled by construction (the closed forms); an arm without one is refused.
 
 The transitions are found by sorting the previous step's reached states along the joint they spread
 most over and reading the window of ± MAX_JOINT_STEP about each state's value of that joint: the
-edges tested are exactly those the rule allows on that joint, so none is missed. The programme is
-compiled with numba; the closed forms are numpy, one call for all the states of a programme.
+edges tested are exactly those the rule allows on that joint, so none is missed. The programme, the
+requirement and the closed forms (a mirror of selfmotion7's, held to it by tests/test_optimal7.py)
+are compiled with numba.
 """
 
 from __future__ import annotations
@@ -47,7 +53,7 @@ from mjredund import selfmotion7 as s7
 from mjredund.core import core_of
 from mjredund.errors import ParameterError
 from mjredund.failures import FailureKind
-from mjredund.kernel_support import compiled
+from mjredund.kernel_support import compiled, inlined
 from mjredund.requirements import REQUIREMENTS
 from mjredund.solvers.base import Result
 from mjredund.solvers.optimal import _INSIDE, _LIMIT_SLACK, _MAX_PASSES, _MIN_GAIN, _TUBE_SHRINK, OptimalParams
@@ -56,11 +62,16 @@ from mjredund.task import MAX_JOINT_STEP, wrap_angle
 
 MAX_PROGRAMME_BYTES = 2 * 1024 ** 3
 # Per state of the programme: the configuration, its value, back pointer, parameter, label and masks,
-# and the closed forms' temporaries (computed in chunks of _CHUNK values) spread over them [bytes].
+# and the sampling's temporaries spread over them [bytes].
 _STATE_BYTES = 160
-_CHUNK = 8192  # parameter values of one call of the closed forms (bounds their temporaries)
 _LABELS = 8  # (elbow, shoulder, wrist), each ±1
 _BISECTION_CELLS = 1024  # a boundary point is bisected to spacing / this
+# Halvings of a grid cell at most while its ends differ by more than the spacing in some joint: a cell
+# still that far apart after them spans a singular configuration, where the parameter does not move.
+_MAX_SUBDIVISIONS = 24
+# Consecutive states of a label are at most the parameter's spacing / this apart in every joint: on the
+# Panda's flagship task the grid optimum settles (to 1e-6 rad) from there, whatever the grid.
+_JOINT_SUBDIVISION = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,6 +108,7 @@ class _Task:
     links: ck.Core
     link_need: float  # [m]
     use_points: bool
+    closed: _Closed  # the closed form as the kernels read it
     grid: np.ndarray  # (P,) the parameter's grid [rad]
     spacing: float  # [rad]
     cyclic: bool  # the parameter goes round (ψ), so the last grid cell joins the first
@@ -125,24 +137,29 @@ class _Task:
         wrap = ~(np.isfinite(ranges[:, 0]) & np.isfinite(ranges[:, 1]) & (ranges[:, 1] - ranges[:, 0] < 2 * math.pi))
         return cls(solver, refs[:, :3].copy(), refs[:, 3:].reshape(-1, 3, 3).copy(), arm.home.astype(float),
                    ranges, wrap, core_of(problem) if use_points else links, float(point_need), links,
-                   float(link_need), use_points, grid, spacing, cyclic)
+                   float(link_need), use_points, _Closed.of(solver), grid, spacing, cyclic)
 
     @property
     def steps(self) -> int:
         return len(self.pos)
 
-    def states(self, steps: np.ndarray, parameter: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @property
+    def joint_spacing(self) -> float:
+        """[rad] the most consecutive states of a label may differ in any joint (the subdivision's aim)."""
+        return self.spacing / _JOINT_SUBDIVISION
+
+    def states(self, steps: np.ndarray, parameter: np.ndarray, label: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
         """Every label's configuration ``(M, 8, 7)`` [rad] at references ``steps (M,)`` (0: reference 1)
         and parameter values ``(M,)``, and whether each is allowed ``(M, 8)``: it exists, lies in the joint
-        ranges and keeps the requirement by at least the planar optimum's inside margin."""
-        qpos0 = self.solver.kin.chain.qpos0
+        ranges and keeps the requirement by at least the planar optimum's inside margin. With ``label
+        (M,)`` only that label's is asked whether it is allowed (the others are not)."""
         q = np.empty((len(steps), _LABELS, 7))
-        for start in range(0, len(steps), _CHUNK):
-            part = slice(start, start + _CHUNK)
-            offsets = self.solver.solve(self.pos[steps[part]], self.rot[steps[part]], parameter[part])
-            for b, label in enumerate(sorted(offsets, reverse=True)):
-                q[part, b] = qpos0 + offsets[label]
-        q, ok = s7.into_range(q, self.ranges)
+        ok = np.empty((len(steps), _LABELS), bool)
+        _closed_states(*self.closed.fields(), self.pos, self.rot, np.ascontiguousarray(steps, dtype=np.int64),
+                       np.ascontiguousarray(parameter, dtype=float), q, ok)
+        if label is not None:
+            ok &= np.arange(_LABELS) == np.asarray(label)[:, None]
         return q, ok & (self.margins(q.reshape(-1, 7), ok.ravel()).reshape(ok.shape) >= _INSIDE)
 
     def margins(self, q: np.ndarray, ok: np.ndarray | None = None) -> np.ndarray:
@@ -163,37 +180,90 @@ def _check_memory(task: _Task) -> None:
                              f"steps × {_LABELS} branches × {len(task.grid)} grid values), at most 2 GiB: lower `grid`")
 
 
+def _gap(task: _Task, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The largest joint difference [rad] between configurations ``a`` and ``b`` ``(..., 7)`` (a wrapped
+    joint's the shorter way round)."""
+    d = np.abs(a - b)
+    d[..., task.wrap] = np.minimum(d[..., task.wrap], 2 * math.pi - d[..., task.wrap])
+    return d.max(axis=-1)
+
+
+def _cells(task: _Task, ks: np.ndarray, bs: np.ndarray, par: np.ndarray):
+    """The order that sorts states (step ``ks``, label ``bs``, parameter ``par``) along each label, and the
+    sorted indices of each cell's two ends with the parameter of its upper end (a cyclic label's last cell
+    closes on its first value a turn on)."""
+    order = np.lexsort((par, bs, ks))
+    ks, bs, par = ks[order], bs[order], par[order]
+    same = (ks[1:] == ks[:-1]) & (bs[1:] == bs[:-1])
+    lo = np.flatnonzero(same)
+    hi = lo + 1
+    if task.cyclic:
+        first = np.flatnonzero(np.concatenate([[True], ~same]))
+        last = np.concatenate([first[1:] - 1, [len(ks) - 1]])
+        lo, hi = np.concatenate([lo, last]), np.concatenate([hi, first])
+    return order, lo, hi, np.where(hi > lo, par[hi], par[hi] + 2 * math.pi)
+
+
 def _grid_states(task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The grid's states and its boundary points: q ``(K, S, 7)``, live, parameter and label ``(K, S)``."""
+    """The grid's states, its boundary points and subdivisions: q ``(K, S, 7)``, live, parameter and label
+    ``(K, S)``, the allowed states of a step in no particular order (unused slots not live)."""
     steps, grid = task.steps, task.grid
     p = len(grid)
     q, live = task.states(np.repeat(np.arange(steps), p), np.tile(grid, steps))
-    q, live = q.reshape(steps, p, _LABELS, 7), live.reshape(steps, p, _LABELS)
-    # Cells whose ends differ: the cyclic grid's last cell runs to the first value a turn on.
-    after = np.concatenate([grid[1:], grid[:1] + 2 * math.pi]) if task.cyclic else grid[1:]
-    nxt = np.roll(live, -1, axis=1) if task.cyclic else live[:, 1:]
-    ks, js, bs = np.nonzero(live[:, :len(after)] != nxt)
-    inside = np.where(live[ks, js, bs], grid[js], after[js])
-    outside = np.where(live[ks, js, bs], after[js], grid[js])
-    rows = np.arange(len(ks))
+    ks = np.repeat(np.arange(steps), p * _LABELS)
+    bs = np.tile(np.arange(_LABELS), steps * p)
+    par = np.tile(np.repeat(grid, _LABELS), steps)
+    q, live = q.reshape(-1, 7), live.ravel()
+    # Where consecutive states of a label differ in being allowed, the point between them on the allowed
+    # side: a joint at its limit, the clearance boundary, the fold where the label ends.
+    order, lo, hi, t_hi = _cells(task, ks, bs, par)
+    ks, bs, par, q, live = ks[order], bs[order], par[order], q[order], live[order]
+    flip = live[lo] != live[hi]
+    lo, hi, t_hi = lo[flip], hi[flip], t_hi[flip]
+    inside, outside = np.where(live[lo], par[lo], t_hi), np.where(live[lo], t_hi, par[lo])
+    fk, fb = ks[lo], bs[lo]
+    rows = np.arange(len(fk))
     for _ in range(int(math.log2(_BISECTION_CELLS))):
         mid = 0.5 * (inside + outside)
-        ok = task.states(ks, mid)[1][rows, bs]
+        ok = task.states(fk, mid, fb)[1][rows, fb]
         inside, outside = np.where(ok, mid, inside), np.where(ok, outside, mid)
-    qb, lb = task.states(ks, inside)
-    qb, lb = qb[rows, bs], lb[rows, bs]
+    qb, lb = task.states(fk, inside, fb)
+    new = [(ks, bs, par, q, live), (fk, fb, inside, qb[rows, fb], lb[rows, fb])]
+    ks, bs, par, q, live = (np.concatenate(x) for x in zip(*new, strict=True))
+    # Then every cell of a label whose ends are further apart than the spacing in some joint is halved
+    # until they are not: where the parameter moves little and the joints much (beside a singular
+    # configuration, or a fold), the grid alone would leave out the states a path needs.
+    order, lo, hi, t_hi = _cells(task, ks, bs, par)
+    a_k, a_b, a_t, a_q = ks[order][lo], bs[order][lo], par[order][lo], q[order][lo]
+    b_t, b_q = t_hi, q[order][hi]
+    for _ in range(_MAX_SUBDIVISIONS):
+        split = np.isfinite(a_q).all(-1) & np.isfinite(b_q).all(-1) & (_gap(task, a_q, b_q) > task.joint_spacing)
+        if not split.any():
+            break
+        a_k, a_b, a_t, a_q, b_t, b_q = a_k[split], a_b[split], a_t[split], a_q[split], b_t[split], b_q[split]
+        mid = 0.5 * (a_t + b_t)
+        qm, lm = task.states(a_k, mid, a_b)
+        rows = np.arange(len(mid))
+        qm, lm = qm[rows, a_b], lm[rows, a_b]
+        new.append((a_k, a_b, mid, qm, lm))
+        a_k, a_b = np.concatenate([a_k, a_k]), np.concatenate([a_b, a_b])
+        a_t, b_t = np.concatenate([a_t, mid]), np.concatenate([mid, b_t])
+        a_q, b_q = np.concatenate([a_q, qm]), np.concatenate([qm, b_q])
+    ks, bs, par, q, live = (np.concatenate(x) for x in zip(*new, strict=True))
+    ks, bs, par, q = ks[live], bs[live], par[live], q[live]  # a state not allowed takes no part
     count = np.bincount(ks, minlength=steps)
-    size = p * _LABELS + int(count.max(initial=0))
+    size = max(1, int(count.max(initial=0)))
+    if steps * size * _STATE_BYTES > MAX_PROGRAMME_BYTES:
+        raise ParameterError(f"the optimum's programme would take about {steps * size * _STATE_BYTES / 2 ** 30:.1f} "
+                             f"GiB ({steps} steps × {size} states, the grid subdivided), at most 2 GiB: lower `grid`")
+    order = np.argsort(ks, kind="stable")
+    ks, bs, par, q = ks[order], bs[order], par[order], q[order]
+    slot = np.arange(len(ks)) - np.concatenate([[0], np.cumsum(count)[:-1]])[ks]
     q_all = np.full((steps, size, 7), np.nan)
     live_all = np.zeros((steps, size), bool)
     par_all = np.full((steps, size), np.nan)
     lab_all = np.zeros((steps, size), np.int64)
-    q_all[:, :p * _LABELS] = q.reshape(steps, -1, 7)
-    live_all[:, :p * _LABELS] = live.reshape(steps, -1)
-    par_all[:, :p * _LABELS] = np.repeat(grid, _LABELS)
-    lab_all[:, :p * _LABELS] = np.tile(np.arange(_LABELS), p)
-    slot = p * _LABELS + (np.arange(len(ks)) - np.concatenate([[0], np.cumsum(count)[:-1]])[ks])
-    q_all[ks, slot], live_all[ks, slot], par_all[ks, slot], lab_all[ks, slot] = qb, lb, inside, bs
+    q_all[ks, slot], live_all[ks, slot], par_all[ks, slot], lab_all[ks, slot] = q, True, par, bs
     return q_all, live_all, par_all, lab_all
 
 
@@ -241,7 +311,10 @@ def _unwrapped(task: _Task, q: np.ndarray) -> np.ndarray:
 
 
 def _requirement(problem: SpatialProblem) -> str:
-    return problem.requirement.planned_words(problem.arm.n, problem.d0) + " inside the joint ranges"
+    """The requirement the programme's states meet, in words (a spatial arm's guarded links are its
+    ``guarded_link_geom_ids``: every link when it has a tool capsule)."""
+    guarded = len(problem.arm.guarded_link_geom_ids)
+    return problem.requirement.planned_words(guarded + 1, problem.d0) + " inside the joint ranges"
 
 
 def plan(problem: SpatialProblem, params: OptimalParams | None = None) -> Plan7:
@@ -429,3 +502,260 @@ def _programme(q, live, home, limit, wrap):
             break
         reached = k + 1
     return value, back, reached
+
+
+# --- compiled: selfmotion7's closed forms, one configuration at a time ------------------------------------
+# The same steps as ArmAngleSolver.solve and Q7Solver.solve (tests/test_optimal7.py holds them to those);
+# the numpy forms spend ~50 µs a parameter value on the small stacked matrices, these ~2 µs.
+
+_TWO_PI = 2.0 * math.pi
+ARM_ANGLE, Q7 = 0, 1  # _Closed.kind
+
+
+@dataclass(frozen=True, eq=False)
+class _Closed:
+    """A closed form's numbers as the kernels read them: ``kind``; the axes and anchors ``(7, 3)``, the tool
+    frame at the reference angles, qpos0 and the ranges' ends (−π, +inf where a joint has none);
+    ``points (3, 3)``: S, E, W of the arm angle or O2, O6 (and zeros) of q7; ``bend (4,)``: joint 4's
+    straight angle [rad], the lever lengths lu, lv [m] and the offset along its axis [m] (selfmotion7._bend's)."""
+
+    kind: int
+    axes: np.ndarray
+    anchors: np.ndarray
+    tool_pos: np.ndarray
+    tool_rot: np.ndarray
+    qpos0: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    points: np.ndarray
+    bend: np.ndarray
+
+    @classmethod
+    def of(cls, solver) -> _Closed:
+        k = solver.kin
+        if isinstance(solver, s7.ArmAngleSolver):
+            g = solver.geometry
+            kind, points, anchor, moving, fixed = ARM_ANGLE, np.stack([g.shoulder, g.elbow, g.wrist]), g.elbow, \
+                g.wrist, g.shoulder
+        else:
+            kind, points = Q7, np.stack([solver.shoulder, solver.o6, np.zeros(3)])
+            anchor, moving, fixed = k.anchors[3], solver.o6, solver.shoulder
+        axis = k.axes[3]
+        u, v = s7._perp(moving - anchor, axis), s7._perp(fixed - anchor, axis)
+        straight = math.atan2(float(axis @ np.cross(u, v)), float(u @ v)) + math.pi
+        bend = np.array([straight, np.linalg.norm(u), np.linalg.norm(v), float(axis @ (moving - fixed))])
+        low = np.where(np.isfinite(k.ranges[:, 0]), k.ranges[:, 0], -math.pi)
+        return cls(kind, np.ascontiguousarray(k.axes), np.ascontiguousarray(k.anchors), k.tool_pos.copy(),
+                   np.ascontiguousarray(k.tool_rot), k.chain.qpos0.astype(float), low, k.ranges[:, 1].copy(),
+                   np.ascontiguousarray(points), bend)
+
+    def fields(self) -> tuple:
+        return (self.kind, self.axes, self.anchors, self.tool_pos, self.tool_rot, self.qpos0, self.low, self.high,
+                self.points, self.bend)
+
+
+# Vectors are 3-tuples and matrices 3-tuples of rows: numba keeps them off the heap (arrays here cost more
+# in allocation than in arithmetic).
+
+@inlined
+def _v(a):
+    return a[0], a[1], a[2]
+
+
+@inlined
+def _add(a, b):
+    return a[0] + b[0], a[1] + b[1], a[2] + b[2]
+
+
+@inlined
+def _sub(a, b):
+    return a[0] - b[0], a[1] - b[1], a[2] - b[2]
+
+
+@inlined
+def _scale(s, a):
+    return s * a[0], s * a[1], s * a[2]
+
+
+@inlined
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@inlined
+def _cross(a, b):
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
+@inlined
+def _unit(a):
+    return _scale(1.0 / math.sqrt(_dot(a, a)), a)
+
+
+@inlined
+def _perp(v, axis):
+    return _sub(v, _scale(_dot(v, axis), axis))
+
+
+@inlined
+def _mv(m, v):
+    return _dot(m[0], v), _dot(m[1], v), _dot(m[2], v)
+
+
+@inlined
+def _mt(m):
+    return (m[0][0], m[1][0], m[2][0]), (m[0][1], m[1][1], m[2][1]), (m[0][2], m[1][2], m[2][2])
+
+
+@inlined
+def _mm(a, b):
+    c = _mt(b)
+    return _mv(c, a[0]), _mv(c, a[1]), _mv(c, a[2])
+
+
+@inlined
+def _m(a):
+    return _v(a[0]), _v(a[1]), _v(a[2])
+
+
+@inlined
+def _rot(axis, angle):
+    """Rodrigues: the rotation by ``angle`` about unit ``axis``."""
+    x, y, z = axis
+    s, c = math.sin(angle), math.cos(angle)
+    t = 1.0 - c
+    return ((c + t * x * x, t * x * y - s * z, t * x * z + s * y),
+            (t * x * y + s * z, c + t * y * y, t * y * z - s * x),
+            (t * x * z - s * y, t * y * z + s * x, c + t * z * z))
+
+
+@inlined
+def _turn_angle(axis, p, q):
+    pp, qp = _perp(p, axis), _perp(q, axis)
+    return math.atan2(_dot(axis, _cross(pp, qp)), _dot(pp, qp))
+
+
+@inlined
+def _frame(x, hint):
+    """The rotation whose columns are x, the unit part of hint perpendicular to it, and their cross product."""
+    y = _unit(_perp(hint, x))
+    return _mt((x, y, _cross(x, y)))
+
+
+@inlined
+def _spherical(w1, w2, w3, r, sign):
+    """Root ``sign`` (+1: selfmotion7.spherical_angles' first) of Rot(w1, a) Rot(w2, b) Rot(w3, c) = r."""
+    p, q = w3, _mv(r, w3)
+    k = _dot(w1, w2)
+    a2, a1 = _dot(w2, p), _dot(w1, q)
+    alpha = (k * a2 - a1) / (k * k - 1.0)
+    beta = (k * a1 - a2) / (k * k - 1.0)
+    n = _cross(w1, w2)
+    g = math.sqrt(max((_dot(p, p) - alpha ** 2 - beta ** 2 - 2.0 * alpha * beta * k) / _dot(n, n), 0.0))
+    c = _sub(_add(_scale(alpha, w1), _scale(beta, w2)), _scale(sign * g, n))
+    b = _turn_angle(w2, p, c)
+    a = _turn_angle(w1, c, q)
+    rest = _mm(_mt(_mm(_rot(w1, a), _rot(w2, b))), r)
+    return a, b, _turn_angle(w3, w2, _mv(rest, w2))
+
+
+@inlined
+def _bends(bend, distance):
+    """Joint 4's two offsets (bend ±1) that put the moving point at ``distance`` [m] (NaN: none)."""
+    straight, lu, lv, offset = bend[0], bend[1], bend[2], bend[3]
+    c = (lu * lu + lv * lv - (distance * distance - offset * offset)) / (2.0 * lu * lv)
+    b = math.pi - math.acos(c) if abs(c) <= 1.0 else math.nan
+    return straight + b, straight - b
+
+
+@inlined
+def _tool_point(tool_pos, tool_rot, point0, pos, rot):
+    return _add(pos, _mv(rot, _mv(_mt(tool_rot), _sub(point0, tool_pos))))
+
+
+@inlined
+def _put(row, d123, d4, d5, d6, d7):
+    row[0], row[1], row[2], row[3], row[4], row[5], row[6] = d123[0], d123[1], d123[2], d4, d5, d6, d7
+
+
+@compiled
+def _closed_form(kind, axes, anchors, tool_pos, tool_rot, qpos0, points, bend, pos, rot, t, out):
+    """The 8 labels' joint offsets from qpos0 ``out (8, 7)`` (label order as selfmotion7's results
+    sorted, NaN rows without a solution) at tool pose (pos, rot) and parameter ``t`` (ψ or q7 [rad])."""
+    w0, w1, w2, w3, w4, w5, w6 = (_v(axes[0]), _v(axes[1]), _v(axes[2]), _v(axes[3]), _v(axes[4]), _v(axes[5]),
+                                  _v(axes[6]))
+    tp, tr, p, r = _v(tool_pos), _m(tool_rot), _v(pos), _m(rot)
+    if kind == ARM_ANGLE:
+        s, e, w = _v(points[0]), _v(points[1]), _v(points[2])
+        b = _sub(_tool_point(tp, tr, w, p, r), s)
+        b_unit = _unit(b)
+        lean = _perp(w0, b_unit)
+        base = w0 if math.sqrt(_dot(lean, lean)) > 1e-12 else (1.0, 0.0, 0.0)
+        ref = _unit(_perp(base, b_unit))
+        elbow_y = _add(_scale(math.cos(t), ref), _scale(math.sin(t), _cross(b_unit, ref)))
+        bends = _bends(bend, math.sqrt(_dot(b, b)))
+        rg = _mm(r, _mt(tr))
+        for ei in range(2):
+            d4 = bends[ei]
+            turn4 = _rot(w3, d4)
+            a = _sub(_add(_mv(turn4, _sub(w, e)), e), s)
+            rs = _mm(_frame(b_unit, elbow_y), _mt(_frame(_unit(a), _sub(e, s))))
+            for si in range(2):
+                d123 = _spherical(w0, w1, w2, rs, 1.0 if si == 0 else -1.0)
+                r123 = _mm(_mm(_rot(w0, d123[0]), _rot(w1, d123[1])), _rot(w2, d123[2]))
+                rw = _mm(_mt(_mm(r123, turn4)), rg)
+                for wi in range(2):
+                    d567 = _spherical(w4, w5, w6, rw, 1.0 if wi == 0 else -1.0)
+                    _put(out[4 * ei + 2 * si + wi], d123, d4, d567[0], d567[1], d567[2])
+        return
+    o2, o6, a3, a6 = _v(points[0]), _v(points[1]), _v(anchors[3]), _v(anchors[6])
+    d7 = t - qpos0[6]
+    back7 = _mt(_rot(w6, d7))
+    r_g = _mm(_mm(r, _mt(tr)), back7)
+    b = _sub(_tool_point(tp, tr, _add(_mv(back7, _sub(o6, a6)), a6), p, r), o2)
+    b_unit = _unit(b)
+    bends = _bends(bend, math.sqrt(_dot(b, b)))
+    n6 = _mv(r_g, w5)
+    v = _unit(_cross(w5, w4))
+    for ei in range(2):
+        d4 = bends[ei]
+        turn4 = _rot(w3, d4)
+        a = _sub(_add(_mv(turn4, _sub(o6, a3)), a3), o2)
+        r0 = _mm(_frame(b_unit, w0), _mt(_frame(_unit(a), w0)))
+        m = _mv(r0, _mv(turn4, w4))
+        m_par = _scale(_dot(m, b_unit), b_unit)
+        big_a = _dot(_sub(m, m_par), n6)
+        big_b = _dot(_cross(b_unit, m), n6)
+        big_c = _dot(w4, w5) - _dot(m_par, n6)
+        ratio = big_c / math.hypot(big_a, big_b)
+        half = math.acos(ratio) if abs(ratio) <= 1.0 else math.nan
+        for fi in range(2):
+            phi = math.atan2(big_b, big_a) + (half if fi == 0 else -half)
+            rs = _mm(_rot(b_unit, phi), r0)
+            for si in range(2):
+                d123 = _spherical(w0, w1, w2, rs, 1.0 if si == 0 else -1.0)
+                r123 = _mm(_mm(_rot(w0, d123[0]), _rot(w1, d123[1])), _rot(w2, d123[2]))
+                x = _mm(_mt(_mm(r123, turn4)), r_g)
+                d5 = _turn_angle(w4, w5, _mv(x, w5))
+                d6 = _turn_angle(w5, v, _mv(_mt(_rot(w4, d5)), _mv(x, v)))
+                _put(out[4 * ei + 2 * si + fi], d123, d4, d5, d6, d7)
+
+
+@compiled
+def _closed_states(kind, axes, anchors, tool_pos, tool_rot, qpos0, low, high, points, bend, pos, rot, steps, t,
+                   q, ok):
+    """Every label's configuration ``q (M, 8, 7)`` [rad] at references ``steps (M,)`` and parameters ``t
+    (M,)``, each joint's value in its range (selfmotion7.into_range), and whether it exists in range
+    ``ok (M, 8)``."""
+    d = np.empty((8, 7))
+    for i in range(steps.shape[0]):
+        _closed_form(kind, axes, anchors, tool_pos, tool_rot, qpos0, points, bend, pos[steps[i]],
+                     rot[steps[i]], t[i], d)
+        for b in range(8):
+            good = True
+            for j in range(7):
+                x = qpos0[j] + d[b, j]
+                x = low[j] + (x - low[j]) % _TWO_PI
+                q[i, b, j] = x
+                good = good and x <= high[j]
+            ok[i, b] = good
