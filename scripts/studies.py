@@ -10,7 +10,10 @@ ga-seeds     the GA over seeds 0 … N−1 on the paper's task in both clearance
 sensitivity  one parameter at a time on the paper's task: ψ_max under the paper's ramp ψ_max·k/n_g and
              a constant ψ for GPM-MXDC, η and ρ0 for GPM-RPF, population and generations for the GA (over
              seeds), the posture cost for mink; the best value of each against the optimum and mink
-             (results/paper-sensitivity.sqlite; its figure: docs/sensitivity.png).
+             (results/paper-sensitivity.sqlite; its figure: docs/sensitivity.png). With --model a
+             spatial arm (models/panda.xml), the same on its task for the parameters whose planar values
+             had to be carried into 3-D: ψ_max, η, ρ0 and the GA's box Δθ (results/NAME-sensitivity.sqlite,
+             docs/sensitivity-NAME.png, the README block study-sensitivity-NAME).
 standard     suites/standard.toml, every method in both modes, GA seeds 0-2; its report is written to
              results/standard-report/, its screenshot to docs/report-standard.png and its gap figure to
              docs/standard-gap.png (results/standard.sqlite).
@@ -61,6 +64,14 @@ SENSITIVITY = {
                 "rho0": (0.01, 0.015, 0.0175, 0.02, 0.03, 0.04, 0.06)},
     "ga": {"population": (10, 20, 50, 100, 200), "max_generations": (5, 10, 20, 50, 100, 200)},
     "mink": {"posture_cost": (0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0)},
+}
+# On a spatial arm: the paper's parameters that had to be carried into 3-D, and mink's posture cost. The
+# GA's box is one half-width for every joint, in degrees (spatial_grid makes the tuples).
+SPATIAL_SENSITIVITY = {
+    "gpm-mxdc": {"psi_max": (0.0, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6)},
+    "gpm-rpf": {"eta": (0.03, 0.1, 0.3, 1.0, 3.0, 10.0), "rho0": (0.01, 0.02, 0.03, 0.05, 0.08, 0.12)},
+    "ga": {"delta_theta": (6.0, 7.0, 8.0, 9.0, 10.0)},
+    "mink": {"posture_cost": (0.0, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)},
 }
 MXDC_SCHEDULES = ("ramp", "constant")
 SENSITIVITY_GA_SEEDS = 10
@@ -194,27 +205,42 @@ FROM runs WHERE method != 'optimal' GROUP BY method, mode, params
 """
 
 
+def spatial_grid(n: int) -> dict[str, dict[str, Sequence]]:
+    """SPATIAL_SENSITIVITY for an arm of ``n`` joints: the GA's box as n equal half-widths [rad]."""
+    grid = {m: dict(p) for m, p in SPATIAL_SENSITIVITY.items()}
+    grid["ga"]["delta_theta"] = tuple((math.radians(d),) * n for d in SPATIAL_SENSITIVITY["ga"]["delta_theta"])
+    return grid
+
+
 def _swept(params: dict[str, Any]) -> tuple[str, Any]:
-    """(the parameter a run of the grid varies, its value); ψ_max is named with its schedule."""
+    """(the parameter a run of the grid varies, its value); ψ_max is named with its schedule; a list (a
+    box's half-widths, read back from JSON) is a tuple."""
     if "psi_schedule" in params:
         return f"psi_max ({params['psi_schedule']})", params["psi_max"]
     (name, value), = params.items()
-    return name, value
+    return name, tuple(value) if isinstance(value, list) else value
 
 
-def _default(method: str, parameter: str) -> Any:
+def _default(method: str, parameter: str, n: int | None = None) -> Any:
+    """The method's default of a swept parameter; the GA's box on a spatial arm of ``n`` joints as its
+    half-widths (its default, None, means that box)."""
     name = parameter.split(" ")[0]
     params = get_method(method).params()
     if parameter.startswith("psi_max (") and parameter != f"psi_max ({params.psi_schedule})":
         return None  # the paper's ψ_max under another schedule is not the paper's setting
+    if method == "ga" and name == "delta_theta" and n is not None:
+        return tuple(params.box(n, spatial=True).tolist())
     return getattr(params, name)
 
 
 def sensitivity(db: Path, tasks: Sequence, workers: int, fresh: bool, *, ga_seeds: int = SENSITIVITY_GA_SEEDS,
-                grids: dict[str, list[dict[str, Any]]] | None = None) -> dict[str, Any]:
+                grids: dict[str, list[dict[str, Any]]] | None = None, spatial_n: int | None = None
+                ) -> dict[str, Any]:
     """The sensitivity study: per (method, parameter, mode) its values' success and mean total, the best
-    value (highest success rate, then the least mean total) and how it stands."""
-    grids = sensitivity_grids() if grids is None else grids
+    value (highest success rate, then the least mean total) and how it stands. ``spatial_n``: the joints
+    of the spatial arm the task is on (its grid is spatial_grid's), None for the planar arm."""
+    if grids is None:
+        grids = sensitivity_grids() if spatial_n is None else sensitivity_grids(spatial_grid(spatial_n))
     run_study(db, tasks, list(grids), range(ga_seeds), grids, workers, fresh=fresh)
     optimum = _optimum(db)
     cells: dict[tuple[str, str], dict[Any, dict[str, dict]]] = {}
@@ -230,7 +256,7 @@ def sensitivity(db: Path, tasks: Sequence, workers: int, fresh: bool, *, ga_seed
     summary, detail = [], []
     for method, parameter in keys:
         values = cells[(method, parameter)]
-        default = _default(method, parameter)
+        default = _default(method, parameter, spatial_n)
         for value in sorted(values):
             row: list[Any] = [method, parameter, _value(value)]
             for mode in CLEARANCE_MODES:
@@ -268,10 +294,14 @@ def sensitivity(db: Path, tasks: Sequence, workers: int, fresh: bool, *, ga_seed
             mink_failed[mode] = _steps((min(steps), max(steps)))
     runs = _query(db, "SELECT count(*) FROM runs")[0][0]
     return {"headers": headers, "summary": summary, "detail": detail, "optimum": optimum, "mink_best": mink_best,
-            "mink_failed": mink_failed, "cells": {k: cells[k] for k in keys}, "ga_seeds": ga_seeds, "runs": runs}
+            "mink_failed": mink_failed, "cells": {k: cells[k] for k in keys}, "ga_seeds": ga_seeds, "runs": runs,
+            "spatial_n": spatial_n}
 
 
 def _value(v: Any) -> str:
+    """A swept value in words; a box of equal half-widths as the one angle in degrees."""
+    if isinstance(v, tuple) and v and all(x == v[0] for x in v):
+        return f"{math.degrees(v[0]):.3g}° each"
     return f"{v:g}" if isinstance(v, float) else str(v)
 
 
@@ -286,26 +316,48 @@ DETAIL_HEADERS = ["method", "parameter", "value", "ccp succeeded", "ccp Σ|Δθ|
                   "links Σ|Δθ| [rad]"]
 
 
-def sensitivity_block(out: dict[str, Any]) -> str:
+def _where(arm: str | None) -> str:
+    return "the paper's task" if arm is None else f"the {arm} task"
+
+
+def sensitivity_names(arm: str | None) -> tuple[str, str, str]:
+    """The study's database, figure and README block names: the paper's, or a spatial arm's (its model name)."""
+    if arm is None:
+        return "paper-sensitivity.sqlite", "sensitivity.png", "study-sensitivity"
+    return f"{arm}-sensitivity.sqlite", f"sensitivity-{arm}.png", f"study-sensitivity-{arm}"
+
+
+def sensitivity_block(out: dict[str, Any], arm: str | None = None, model: str | None = None) -> str:
+    """The README block of the study on the paper's task, or (``arm``: its model name; ``model``: the file
+    the study read) on a spatial arm's."""
     opt = out["optimum"]
+    db, figure, _ = sensitivity_names(arm)
     mink = "; ".join(f"{m} mode {_f(v)} rad" if v else
                      f"{m} mode none, it stops at step {out['mink_failed'][m]} whatever the posture cost"
                      if m in out["mink_failed"] else f"{m} mode not run" for m, v in out["mink_best"].items())
-    return ("### 2. Parameter sensitivity on the paper's task\n\n"
-            "`python scripts/studies.py sensitivity` sweeps one parameter at a time, the others at their "
-            f"defaults (the paper's values), into `results/paper-sensitivity.sqlite` ({out['runs']} runs); "
+    if arm is None:
+        head, cmd, defaults = "### 2. Parameter sensitivity", "python scripts/studies.py sensitivity", (
+            "defaults (the paper's values)")
+    else:
+        head, cmd = "#### Parameter sensitivity", f"python scripts/studies.py sensitivity --model {model}"
+        defaults = ("defaults: ψ_max, η and ρ0 the paper's (its criteria are dimensionless and d0 is the "
+                    "task's), the GA's box ±10° a joint (the task's step limit; the paper's planar ±4–8° would "
+                    "hold no solution on the Panda's task)")
+    return (f"{head} on {_where(arm)}\n\n"
+            f"`{cmd}` sweeps one parameter at a time, the others at their "
+            f"{defaults}, into `results/{db}` ({out['runs']} runs); "
             f"the GA's figures are means over seeds 0 … {out['ga_seeds'] - 1}. The best value is the one with "
             "the highest success rate, then the least mean Σ|Δθ|. `psi_max (constant)` is GPM-MXDC with ψ = ψ_max "
             "at every step instead of the paper's ramp ψ_max·k/n_g (`--param psi_schedule=constant`). The "
             f"optimum is {_f(opt['ccp'])} rad (ccp) and {_f(opt['links'])} rad (links); mink's best complete "
             f"circle: {mink}.\n\n"
             + markdown_table(out["headers"], out["summary"])
-            + "\n\n![parameter sensitivity on the paper's task](docs/sensitivity.png)"
+            + f"\n\n![parameter sensitivity on {_where(arm)}](docs/{figure})"
             + "\n\n<details><summary>Every value</summary>\n\n" + markdown_table(DETAIL_HEADERS, out["detail"])
             + "\n\n</details>")
 
 
-def sensitivity_figure(out: dict[str, Any], path: Path) -> None:
+def sensitivity_figure(out: dict[str, Any], path: Path, arm: str | None = None) -> None:
     """One panel per method and parameter: the mean Σ|Δθ| of the successful runs against the value (×: no
     run succeeded), the optimum dotted; mink, which finishes no circle, by the step where it stops."""
     from matplotlib.figure import Figure
@@ -344,7 +396,7 @@ def sensitivity_figure(out: dict[str, Any], path: Path) -> None:
             for mode in CLEARANCE_MODES:
                 if out["optimum"][mode]:
                     ax.axhline(out["optimum"][mode], color="0.4", lw=1, ls=":" if mode == "ccp" else "-.")
-        default = _default(method, parameters[0])
+        default = _default(method, parameters[0], out.get("spatial_n"))
         if default in x:
             ax.axvline(x[default], color="0.8", lw=6, zorder=0)
         ax.set_xticks(range(len(values)), [_value(v) for v in values], fontsize=8)
@@ -356,7 +408,7 @@ def sensitivity_figure(out: dict[str, Any], path: Path) -> None:
         ax.legend(fontsize=7, loc="best")
     for ax in axes[len(panels):]:
         ax.set_visible(False)
-    fig.suptitle("Parameter sensitivity on the paper's task (× at the bottom: no run succeeded; grey dotted / "
+    fig.suptitle(f"Parameter sensitivity on {_where(arm)} (× at the bottom: no run succeeded; grey dotted / "
                  "dash-dotted: the optimum in ccp / links mode)", fontsize=11)
     write_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
 
@@ -486,6 +538,12 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _relative(path: str) -> str:
+    """``path`` as a user in the repository would type it."""
+    p = Path(path).resolve()
+    return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(path)
+
+
 def main(argv: list[str] | None = None) -> int:
     return run_main(PROG, lambda: _run(build_parser().parse_args(argv)))
 
@@ -522,12 +580,15 @@ def _run(args: argparse.Namespace) -> int:
             print(text_table(headers, rows))
             write(study, ga_seeds_block(headers, rows, args.seeds))
         elif study == "sensitivity":
-            out = sensitivity(results / "paper-sensitivity.sqlite", paper, args.workers, args.fresh)
+            arm = paper[0].spatial_arm
+            db, figure, block = sensitivity_names(arm)
+            out = sensitivity(results / db, paper, args.workers, args.fresh,
+                              spatial_n=None if arm is None else paper[0].n_joints)
             print(text_table(out["headers"], out["summary"]))
             if not args.no_docs:
-                sensitivity_figure(out, DOCS / "sensitivity.png")
-                print(f"wrote {DOCS / 'sensitivity.png'}")
-            write(study, sensitivity_block(out))
+                sensitivity_figure(out, DOCS / figure, arm)
+                print(f"wrote {DOCS / figure}")
+            write(block.removeprefix("study-"), sensitivity_block(out, arm, _relative(args.model)))
         else:
             out = standard(results / "standard.sqlite", suite, standard_seeds, args.workers, args.fresh,
                            results / "standard-report", progress)

@@ -160,3 +160,50 @@ def test_bad_input_is_one_line_and_creates_nothing(argv, words, tmp_path, capsys
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("studies.py: error: ") and words in err, err
     assert not results.exists()
+
+
+# --- on a spatial arm ------------------------------------------------------------------------------------
+
+PANDA_SHORT = (ROOT / "models" / "panda.xml").read_text().replace('name="contour_steps" data="60"',
+                                                                  'name="contour_steps" data="4"')
+
+
+def test_spatial_grid_sweeps_the_box_as_one_angle_per_joint():
+    grid = studies.spatial_grid(7)
+    boxes = grid["ga"]["delta_theta"]
+    assert all(len(b) == 7 and len(set(b)) == 1 for b in boxes)
+    assert [round(np.degrees(b[0]), 9) for b in boxes] == list(studies.SPATIAL_SENSITIVITY["ga"]["delta_theta"])
+    assert studies._value(boxes[-1]) == "10° each" and studies._value((0.1, 0.2)) == "(0.1, 0.2)"
+    # JSON gives a box back as a list: the study keys it as the tuple it swept.
+    assert studies._swept({"delta_theta": list(boxes[0])}) == ("delta_theta", boxes[0])
+    assert studies._default("ga", "delta_theta", 7) == boxes[-1]  # the spatial box: the task's 10° step
+
+
+def test_sensitivity_on_a_spatial_arm(tmp_path):
+    model = tmp_path / "panda-short.xml"
+    model.write_text(PANDA_SHORT)
+    tasks = suites.load_tasks(model)[0]
+    grid = studies.sensitivity_grids({"gpm-rpf": {"rho0": (0.02, 0.12)}, "ga": {"delta_theta": (
+        (np.radians(6.0),) * 7, (np.radians(10.0),) * 7)}})
+    out = studies.sensitivity(tmp_path / "s.sqlite", tasks, 0, True, ga_seeds=1, grids=grid, spatial_n=7)
+    detail = {(r[0], r[1], r[2]): r[3:] for r in out["detail"]}
+    assert set(detail) == {("gpm-rpf", "rho0", "0.02"), ("gpm-rpf", "rho0", "0.12"), ("ga", "delta_theta", "6° each"),
+                           ("ga", "delta_theta", "10° each")}
+    problem_total = _spatial_total(model, "links", "ga", {"delta_theta": (np.radians(10.0),) * 7})
+    assert detail["ga", "delta_theta", "10° each"][3] == f"{problem_total:.3f}"
+    summary = {(r[0], r[2]): r for r in out["summary"]}
+    at_default = out["headers"].index("at the default [rad]")
+    assert summary["ga", "links"][at_default] == f"{problem_total:.3f}"  # 10° is the spatial default
+    block = studies.sensitivity_block(out, "panda", "models/panda.xml")
+    assert block.startswith("#### Parameter sensitivity on the panda task\n")
+    assert "`python scripts/studies.py sensitivity --model models/panda.xml`" in block
+    assert "results/panda-sensitivity.sqlite" in block and "(docs/sensitivity-panda.png)" in block
+    studies.sensitivity_figure(out, tmp_path / "s.png", "panda")
+    assert (tmp_path / "s.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _spatial_total(model, mode, method, overrides):
+    from mjredund.arms import load_any, problem_for
+
+    rec, _ = run_method(problem_for(load_any(model), mode), method, make_params(method, overrides), 0)
+    return rec["total_joint_displacement"] if rec["success"] else None
