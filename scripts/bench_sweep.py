@@ -6,6 +6,11 @@ runs two warm-up cases, then the timed sweep into a fresh database, best of ``--
 per second, the speed-ups against the goals, the median case's wall time (it grows when other processes
 take the cores), how many cores the cases kept busy, and the driver's overhead per case (wall time less
 the worker's busy time, per case, with one worker) against the median case's solve time. Asserts nothing.
+
+``--tasks T`` sweeps other tasks instead (a suite file, a folder of models or one model, as sweep.py's
+``--tasks``; ``suites/arms.toml`` for the seven-joint arms), with ``--methods`` (default gpm-rpf,ga).
+
+    python scripts/bench_sweep.py [--tasks T] [--methods LIST] [--no-dask] [--repeat N]
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ import mjredund
 mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
 
 from mjredund import suites, sweep  # noqa: E402
+from mjredund.cli_support import run_main  # noqa: E402
+from mjredund.solvers import get_method  # noqa: E402
 from mjredund.table import text_table  # noqa: E402
 
 SUITE = """
@@ -65,13 +72,16 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--no-dask", action="store_true", help="skip the Dask cluster")
     parser.add_argument("--repeat", type=int, default=3, help="runs per backend; the fastest counts (default: 3)")
+    parser.add_argument("--tasks", metavar="T", help="sweep these tasks instead (as sweep.py's --tasks)")
+    parser.add_argument("--methods", default="gpm-rpf,ga", metavar="LIST", help="comma-separated (default: %(default)s)")
     args = parser.parse_args(argv)
+    methods = [get_method(m).name for m in args.methods.split(",")]  # an unknown name: one line, exit 2
 
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         (folder / "bench.toml").write_text(SUITE)
-        tasks, _ = suites.load_tasks(folder / "bench.toml")
-        cases = sweep.plan_cases(tasks, ["gpm-rpf", "ga"], ["ccp", "links"], [0, 1], {})
+        tasks, _ = suites.load_tasks(args.tasks or folder / "bench.toml")
+        cases = sweep.plan_cases(tasks, methods, ["ccp", "links"], [0, 1], {})
         results = []
         for workers in (1, 2):
             pool = sweep.LocalPool(workers)
@@ -109,4 +119,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_main("bench_sweep.py", main))
