@@ -61,12 +61,12 @@ from mjredund.spatial_task import SpatialProblem
 from mjredund.task import MAX_JOINT_STEP, wrap_angle
 
 MAX_PROGRAMME_BYTES = 2 * 1024 ** 3
-# Per state of the programme: the configuration, its value, back pointer, parameter, label and masks,
-# and the sampling's temporaries spread over them [bytes].
-_STATE_BYTES = 160
+# Per state slot of the programme, with the sampling's temporaries spread over them [bytes]: measured
+# (tracemalloc) 1.4 kB on the Panda's flagship task at grid 90, 1.0 kB at 360.
+_STATE_BYTES = 1400
 _LABELS = 8  # (elbow, shoulder, wrist), each ±1
 _BISECTION_CELLS = 1024  # a boundary point is bisected to spacing / this
-# Halvings of a grid cell at most while its ends differ by more than the spacing in some joint: a cell
+# Halvings of a grid cell at most while its ends differ by more than the joint spacing: a cell
 # still that far apart after them spans a singular configuration, where the parameter does not move.
 _MAX_SUBDIVISIONS = 24
 # Consecutive states of a label are at most the parameter's spacing / this apart in every joint: on the
