@@ -172,7 +172,8 @@ def test_the_optimal_method_dispatches_a_spatial_problem_and_records_the_certifi
     result = optimal.solve(problem)
     assert result.method == "optimal" and result.success
     assert result.params["certified"] is True
-    assert result.params["grid_spacing"] > 0 and result.params["bound"] is not None
+    assert result.params["grid_spacing"] == optimal7.plan(problem).spacing
+    assert result.params["joint_spacing"] == result.params["grid_spacing"] / 4 and result.params["bound"] >= 0
     assert result.params["grid"] == OptimalParams().grid
     np.testing.assert_array_equal(result.q, optimal7.plan(problem).q)
     assert problem.first_violation(result.q) is None

@@ -317,16 +317,19 @@ def solve(problem: Problem, params: OptimalParams | None = None, rng: np.random.
     if isinstance(problem, SpatialProblem):
         from mjredund.solvers import optimal7  # it builds on this module's parameters and constants
 
-        return optimal7.solve(problem, params)
-    _load_kernel(problem)
+        optimal7.load_kernels(problem)
+        planner, record = optimal7.plan, optimal7.record
+    else:
+        _load_kernel(problem)
+        planner, record = plan, lambda out, params: params.record()
     t0 = time.perf_counter()
-    out = plan(problem, params)
+    out = planner(problem, params)
     elapsed = time.perf_counter() - t0
     steps_done = len(out.q) - 1 if out.failed_step is None else out.failed_step
     times = np.full(steps_done, elapsed / max(steps_done, 1))
     iterations = np.full(steps_done, 1 + out.passes)
     return Result("optimal", out.q, out.failed_step is None, out.message, iterations, times,
-                  params.record(), failed_step=out.failed_step, failure_kind=out.failure_kind)
+                  record(out, params), failed_step=out.failed_step, failure_kind=out.failure_kind)
 
 
 # --- compiled inner loops: the programme (the closed forms it evaluates are in chain_kernels) ---------

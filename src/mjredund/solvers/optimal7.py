@@ -42,7 +42,6 @@ are compiled with numba.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -55,7 +54,6 @@ from mjredund.errors import ParameterError
 from mjredund.failures import FailureKind
 from mjredund.kernel_support import compiled, inlined
 from mjredund.requirements import REQUIREMENTS
-from mjredund.solvers.base import Result
 from mjredund.solvers.optimal import _INSIDE, _LIMIT_SLACK, _MAX_PASSES, _MIN_GAIN, _TUBE_SHRINK, OptimalParams
 from mjredund.spatial_task import SpatialProblem
 from mjredund.task import MAX_JOINT_STEP, wrap_angle
@@ -370,38 +368,26 @@ def plan(problem: SpatialProblem, params: OptimalParams | None = None) -> Plan7:
     return Plan7(path, cost, grid_cost, passes, bound, finest=finest, **words)
 
 
-_kernel_loaded = False
+_kernels_loaded = False
 
 
-def _load_kernel(problem: SpatialProblem) -> None:
-    """Run the compiled programme once in this process (on the task's first step alone)."""
-    global _kernel_loaded
-    if not _kernel_loaded:
+def load_kernels(problem: SpatialProblem) -> None:
+    """Run the compiled programme once in this process (on the task's first step alone), so that the
+    optimal method's time leaves out numba's compilation or cache loading."""
+    global _kernels_loaded
+    if not _kernels_loaded:
         plan(replace(problem, clearance=problem.requirement, pose_references=problem.pose_references[:2]),
              OptimalParams(refine=False))
-        _kernel_loaded = True
+        _kernels_loaded = True
 
 
 def record(out: Plan7, params: OptimalParams) -> dict:
-    """The parameters and what the record says of the optimum: certified, the grid's spacing, the
-    refinement's finest spacing and bound [rad]."""
+    """The optimal method's record of ``out``: the parameters, and whether the closed form sampled every
+    branch (``certified``), the grid's parameter spacing and the joints' (``grid_spacing``,
+    ``joint_spacing``), the refinement's finest spacing and its last level's gain (``bound``) [rad]."""
     return {**params.record(), "parameter": out.parameter, "certified": out.certified, "grid_spacing": out.spacing,
-            "finest_spacing": out.finest, "grid_cost": out.grid_cost, "bound": out.bound}
-
-
-def solve(problem: SpatialProblem, params: OptimalParams | None = None) -> Result:
-    """The optimum as a Result, as :func:`mjredund.solvers.optimal.solve` makes the planar one's (the
-    solve time spread evenly over the steps, ``iterations`` the tube programmes + 1)."""
-    params = OptimalParams() if params is None else params
-    _load_kernel(problem)
-    t0 = time.perf_counter()
-    out = plan(problem, params)
-    elapsed = time.perf_counter() - t0
-    steps_done = len(out.q) - 1 if out.failed_step is None else out.failed_step
-    times = np.full(steps_done, elapsed / max(steps_done, 1))
-    iterations = np.full(steps_done, 1 + out.passes)
-    return Result("optimal", out.q, out.failed_step is None, out.message, iterations, times, record(out, params),
-                  failed_step=out.failed_step, failure_kind=out.failure_kind)
+            "joint_spacing": out.spacing / _JOINT_SUBDIVISION, "finest_spacing": out.finest,
+            "grid_cost": out.grid_cost, "bound": out.bound}
 
 
 # --- compiled: the requirement's margin and the programme ------------------------------------------------
