@@ -19,7 +19,8 @@ conventions it reads (any model that follows them works; ``tests/models/seven.xm
 :class:`SpatialProblem` fixes all six pose rows (x, y, z and the rotation vector, chain.POSE_ROWS) at
 each of K + 1 references ``(K + 1, 12)``: the tool position [m], then its rotation by rows. By default
 the references are the model's :class:`Contour` if it has one (the paper's task lifted to 3-D: the tool
-tip on a horizontal circle about the post, the tool pointing at the post's axis), else the tool poses
+tip on a circle about the post, horizontal unless its axis is tilted, the tool pointing at the post's
+axis), else the tool poses
 along :func:`swing_path`, a smooth joint path from home, so every one is reachable. Its
 :meth:`~mjredund.task.PathCheck.first_violation` is the planar task's check (the same order and
 wordings) computed from the numpy references only: chain.py's kinematics and obstacles.py's distances,
@@ -110,48 +111,72 @@ def _rotations(pose: np.ndarray) -> np.ndarray:
 SPATIAL_POSE = SpatialPose()
 
 # The model's numbers of a contour task (custom numerics, one number each; Contour's docstring): the
-# first four are required once any is there, the stand-off and the roll default to 0.
+# first four are required once any is there, the stand-off, the roll and the axis's tilt default to 0.
 CONTOUR_NUMBERS = ("contour_height", "contour_alpha0", "contour_step", "contour_steps", "contour_standoff",
-                   "contour_roll")
+                   "contour_roll", "contour_tilt", "contour_tilt_azimuth")
 _DOWN = np.array([0.0, 0.0, -1.0])
 
 
 @dataclass(frozen=True)
 class Contour:
-    """The paper's contour lifted to 3-D: the tool tip on a horizontal circle about the vertical post
-    (geom ``obstacle``), the tool's z axis the inward surface normal (horizontal, at the post's axis).
+    """The paper's contour lifted to 3-D: the tool tip on a circle about the post (geom ``obstacle``),
+    the tool's z axis the inward surface normal (across the post's axis, at it).
 
-    From the model's custom numerics: ``contour_height`` z [m] of the circle; ``contour_alpha0`` [rad]
-    the polar angle about the post's axis (from world x) of reference 0; ``contour_step`` [rad] per
-    step (its sign the sense), ``contour_steps`` K; ``contour_standoff`` [m] the tip's distance from
-    the post's surface (radius = post radius + stand-off); ``contour_roll`` [rad] the tool's turn about
-    its axis: at 0 its x axis is world −z, at roll ρ it is cos ρ (−z) + sin ρ (z_tool × (−z)).
+    From the model's custom numerics: ``contour_height`` z [m] of the circle's centre, on the post's
+    axis; ``contour_alpha0`` [rad] the polar angle about the post's axis (from world x, for a tilted
+    axis from world x turned with it) of reference 0; ``contour_step`` [rad] per step (its sign the
+    sense), ``contour_steps`` K; ``contour_standoff`` [m] the tip's distance from the post's surface
+    (radius = post radius + stand-off); ``contour_roll`` [rad] the tool's turn about its axis: at 0 its
+    x axis is down the post's axis (world −z for the vertical post), at roll ρ it is cos ρ (−a) +
+    sin ρ (z_tool × (−a)). ``contour_tilt`` θ [rad] in [0, π/2) and ``contour_tilt_azimuth`` φ [rad]
+    tilt the circle's axis (the post's) from vertical to a = (sin θ cos φ, sin θ sin φ, cos θ), by the
+    turn about (−sin φ, cos φ, 0) that takes world z to a; at θ = 0 the circle is horizontal.
     """
 
-    centre: np.ndarray  # (2,) the post's axis [m]
+    centre: np.ndarray  # (2,) x, y of the circle's centre, the post's axis at the height [m]
     radius: float  # [m]
     height: float  # [m]
     alpha0: float  # [rad]
     step: float  # [rad]
     steps: int
     roll: float  # [rad]
+    tilt: float = 0.0  # [rad]
+    azimuth: float = 0.0  # [rad]
 
     def angles(self) -> np.ndarray:
         """The polar angle α_k [rad] of every reference, ``(K + 1,)``."""
         return self.alpha0 + self.step * np.arange(self.steps + 1)
 
+    def frame(self) -> np.ndarray:
+        """``(3, 3)``: the circle's in-plane axes u, v (α = 0 and π/2) and its axis a, as columns."""
+        return tilted_frame(self.tilt, self.azimuth)
+
     def references(self) -> np.ndarray:
         """``(K + 1, 12)``: the tool position on the circle [m], then R = [x y z] by rows."""
         alpha = self.angles()
         out = np.empty((len(alpha), 12))
-        out[:, 0] = self.centre[0] + self.radius * np.cos(alpha)
-        out[:, 1] = self.centre[1] + self.radius * np.sin(alpha)
-        out[:, 2] = self.height
-        for k, a in enumerate(alpha):
-            z = -np.array([math.cos(a), math.sin(a), 0.0])
-            x = math.cos(self.roll) * _DOWN + math.sin(self.roll) * np.cross(z, _DOWN)
+        if self.tilt == 0.0:
+            # The horizontal circle's own arithmetic, so that its references keep their bits.
+            out[:, 0] = self.centre[0] + self.radius * np.cos(alpha)
+            out[:, 1] = self.centre[1] + self.radius * np.sin(alpha)
+            out[:, 2] = self.height
+            radial = np.column_stack([np.cos(alpha), np.sin(alpha), np.zeros(len(alpha))])
+            down = _DOWN
+        else:
+            frame = self.frame()
+            radial = np.cos(alpha)[:, None] * frame[:, 0] + np.sin(alpha)[:, None] * frame[:, 1]
+            out[:, :3] = np.array([*self.centre, self.height]) + self.radius * radial
+            down = -frame[:, 2]
+        for k in range(len(alpha)):
+            z = -radial[k]
+            x = math.cos(self.roll) * down + math.sin(self.roll) * np.cross(z, down)
             out[k, 3:] = np.column_stack([x, np.cross(z, x), z]).ravel()
         return out
+
+
+def tilted_frame(tilt: float, azimuth: float) -> np.ndarray:
+    """World x, y, z turned about (−sin φ, cos φ, 0) by θ (:class:`Contour`'s tilt), as columns ``(3, 3)``."""
+    return chain._rotation(np.array([-math.sin(azimuth), math.cos(azimuth), 0.0]), tilt)
 
 
 def _numbers(model: mujoco.MjModel) -> dict[str, float]:
@@ -177,12 +202,17 @@ def read_contour(model: mujoco.MjModel) -> Contour | None:
     missing = [name for name in CONTOUR_NUMBERS[:4] if name not in numbers]
     if missing:
         raise ModelError(f"a contour needs the custom numeric '{missing[0]}'")
+    tilt, azimuth = numbers.get("contour_tilt", 0.0), numbers.get("contour_tilt_azimuth", 0.0)
+    if not 0 <= tilt < math.pi / 2:
+        raise ModelError(f"custom numeric 'contour_tilt' must be in [0, π/2) [rad], it is {tilt:g}")
+    axis = tilted_frame(tilt, azimuth)[:, 2]
     post = _require(model, mujoco.mjtObj.mjOBJ_GEOM, "geom", "obstacle")
-    axis = np.empty(9)
-    mujoco.mju_quat2Mat(axis, model.geom_quat[post])
+    rot = np.empty(9)
+    mujoco.mju_quat2Mat(rot, model.geom_quat[post])
     if (model.geom_type[post] != mujoco.mjtGeom.mjGEOM_CYLINDER or model.geom_bodyid[post] != 0
-            or abs(abs(axis[8]) - 1.0) > 1e-9):
-        raise ModelError("geom 'obstacle' must be a vertical cylinder in the world body: the contour goes round it")
+            or abs(abs(rot[2::3] @ axis) - 1.0) > 1e-9):
+        along = "vertical cylinder" if tilt == 0 else f"cylinder along the contour's axis (tilted {tilt:g} rad)"
+        raise ModelError(f"geom 'obstacle' must be a {along} in the world body: the contour goes round it")
     steps = numbers["contour_steps"]
     if not (1 <= steps <= MAX_CONTOUR_STEPS and steps == round(steps)):
         raise ModelError(f"custom numeric 'contour_steps' must be a whole number in [1, {MAX_CONTOUR_STEPS}], "
@@ -190,16 +220,20 @@ def read_contour(model: mujoco.MjModel) -> Contour | None:
     if not 0 < abs(numbers["contour_step"]) <= math.pi:
         raise ModelError(f"custom numeric 'contour_step' must be a non-zero angle of at most π rad, it is "
                          f"{numbers['contour_step']:g}")
-    low, high = (model.geom_pos[post, 2] + s * model.geom_size[post, 1] for s in (-1.0, 1.0))
+    low, high = (model.geom_pos[post, 2] + s * model.geom_size[post, 1] * axis[2] for s in (-1.0, 1.0))
     height = numbers["contour_height"]
     if not low <= height <= high:
         raise ModelError(f"custom numeric 'contour_height' is {height:g} m; the post spans {low:g} to {high:g} m")
     standoff = numbers.get("contour_standoff", 0.0)
     if standoff < 0:
         raise ModelError(f"custom numeric 'contour_standoff' must be ≥ 0 [m], it is {standoff:g}")
-    return Contour(centre=model.geom_pos[post, :2].copy(), radius=float(model.geom_size[post, 0]) + standoff,
+    # The circle's centre is the post's axis at the height.
+    centre = model.geom_pos[post]
+    if tilt:
+        centre = centre + (height - centre[2]) / axis[2] * axis
+    return Contour(centre=centre[:2].copy(), radius=float(model.geom_size[post, 0]) + standoff,
                    height=height, alpha0=numbers["contour_alpha0"], step=numbers["contour_step"], steps=int(steps),
-                   roll=numbers.get("contour_roll", 0.0))
+                   roll=numbers.get("contour_roll", 0.0), tilt=tilt, azimuth=azimuth)
 
 
 @dataclass(frozen=True, eq=False)
@@ -303,8 +337,9 @@ def compile_model(path: str | Path) -> mujoco.MjModel:
     return _compile(mujoco.MjSpec.from_file, str(path), str(path), arrays)
 
 
-def spatial_arm(model: mujoco.MjModel, path: str = "<model>") -> SpatialArm:
-    """The :class:`SpatialArm` of a compiled model; its memory and numbers checked as the planar loader's."""
+def spatial_arm(model: mujoco.MjModel, path: str = "<model>", check_home: bool = True) -> SpatialArm:
+    """The :class:`SpatialArm` of a compiled model; its memory and numbers checked as the planar loader's.
+    ``check_home=False`` skips the contour's home check, for a task generator still choosing the home."""
     _check_data_memory(int(model.narena) + 8 * int(model.nuserdata))
     _check_numbers(model)
     obj = mujoco.mjtObj
@@ -352,7 +387,7 @@ def spatial_arm(model: mujoco.MjModel, path: str = "<model>") -> SpatialArm:
                      tool_geom_id=int(tool if tool >= 0 else geoms[-1]), ee_site_id=c.tool_site_id,
                      ccp_site_ids=np.array(ccps, int), obstacle_geom_ids=obstacle_ids, home=home,
                      joint_ranges=ranges, contour=read_contour(model))
-    if arm.contour is not None:
+    if arm.contour is not None and check_home:
         _check_home(arm)
     return arm
 
