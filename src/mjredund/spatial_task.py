@@ -20,11 +20,10 @@ conventions it reads (any model that follows them works; ``tests/models/seven.xm
 each of K + 1 references ``(K + 1, 12)``: the tool position [m], then its rotation by rows. By default
 the references are the model's :class:`Contour` if it has one (the paper's task lifted to 3-D: the tool
 tip on a circle about the post, horizontal unless its axis is tilted, the tool pointing at the post's
-axis), else the tool poses
-along :func:`swing_path`, a smooth joint path from home, so every one is reachable. Its
-:meth:`~mjredund.task.PathCheck.first_violation` is the planar task's check (the same order and
-wordings) computed from the numpy references only: chain.py's kinematics and obstacles.py's distances,
-never the solver kernels.
+axis), else the tool poses along :func:`swing_path`, a smooth joint path from home, so every one is
+reachable. Its :meth:`~mjredund.task.PathCheck.first_violation` is the planar task's check (the same
+order and wordings) computed from the numpy references only: chain.py's kinematics and obstacles.py's
+distances, never the solver kernels.
 """
 
 from __future__ import annotations
