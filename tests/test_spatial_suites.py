@@ -111,12 +111,30 @@ def test_families_are_respected(small):
         assert c.steps == 12 and math.isclose(c.tilt, math.radians(p["tilt_deg"]), abs_tol=1e-12)
         assert math.isclose(c.roll, math.radians(p["roll_deg"]), abs_tol=1e-12)
         assert len(arm.obstacles) == 2 + p["distractors"]  # the post, the table and the distractors
+        kind = {"sphere": "sphere", "box": "box", "post": "cylinder"}[p["distractor_kind"]]
+        assert [o.kind for o in arm.obstacles[1:-1]] == [kind] * p["distractors"]
     for t in by["iiwa"]:
         p, arm = t.params, t.arm()
         assert t.arm_name == "iiwa" and 0.65 <= p["post_distance"] <= 0.75 and p["step_deg"] in (-3.0, 3.0)
         assert arm.contour.tilt == 0 and len(arm.obstacles) == 3
         post = arm.obstacles[0]
         np.testing.assert_allclose(np.hypot(*post.pos[:2]), p["post_distance"], atol=1e-12)
+
+
+def test_widest_is_the_clearest_by_the_guards_the_self_motion_moves(small):
+    task = next(t for t in small[1].tasks if t.params["home"] == "widest")
+    arm = task.arm()
+    ref = arm.contour.references()[0]
+    q = ss._solver("panda").self_motion(ref[:3], ref[3:].reshape(3, 3), ss.SAMPLES).q
+    dist = ss._guard_distances(arm, q)
+    moving = {noun: np.ptp(v, axis=0) > 1e-9 for noun, v in dist.items()}
+    # The hand's capsule (the last guard) keeps its distances along the whole set, the tool's pose fixes
+    # them: ranking by them would tie every configuration. Links 2 … 6 move. Columns: guard-major pairs.
+    pairs = moving["link"].reshape(len(arm.guarded_link_geom_ids), len(arm.obstacles))
+    assert not pairs[-1].any() and pairs[1:-1].any(axis=1).all()
+    clear = ss._margins(dist) >= task.params["home_margin"]
+    home = ss._margins(ss._guard_distances(arm, arm.home[None]), moving)[0]
+    assert clear.sum() > 1 and home == pytest.approx(ss._margins(dist, moving)[clear].max(), abs=1e-12)
 
 
 def test_the_start_faces_the_base_at_start_0(tmp_path):
