@@ -8,6 +8,8 @@ The interface, for a sweep's loader::
     task.arm()                                               # its SpatialArm (mjredund.spatial_task)
     spatial_suites.write_models(tasks, folder)               # folder/<name>.xml, suites.write_models
 
+A task is a sweep's :class:`mjredund.suites.Task` as ``Task(t.name, t.model, 7, t.suite)`` (the same
+text, so the same id); ``t.model`` loads with :func:`mjredund.arms.load_any` once written to a file.
 :func:`run` returns the :class:`Generation` as well (draws, rejections by reason, seconds). A suite file
 (``docs/spatial-suites.md``) gives a seed, a count and families; each family draws every key from a
 distribution (a number, ``{uniform = [low, high]}`` or ``{choice = [v1, …]}``): the arm (``"panda"`` or
