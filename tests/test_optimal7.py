@@ -178,3 +178,17 @@ def test_the_optimal_method_dispatches_a_spatial_problem_and_records_the_certifi
     np.testing.assert_array_equal(result.q, optimal7.plan(problem).q)
     assert problem.first_violation(result.q) is None
 
+
+
+def test_an_arm_without_a_closed_form_gets_the_continuations_optimum_uncertified():
+    # The test arm with its sixth joint moved off the wrist: neither SRS nor Panda-like.
+    spec = mujoco.MjSpec.from_file(str(Path(__file__).parent / "models" / "seven.xml"))
+    spec.body("link6").pos = [0.012, 0.0, 0.1]
+    arm = spatial_arm(spec.compile(), "offset")
+    assert s7.solver_for(arm.model, "ee") is None
+    problem = _short(arm, steps=2)
+    result = optimal.solve(problem)
+    assert result.success and problem.first_violation(result.q) is None
+    assert np.abs(problem.pose_error(result.q[1:], np.arange(1, 3))).max() < 1e-9
+    assert result.params["certified"] is False and result.params["parameter"] == "continuation"
+    assert result.params["bound"] is None

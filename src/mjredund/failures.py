@@ -105,8 +105,7 @@ GA_STALL = Wording(K.NO_FEASIBLE_INDIVIDUAL, "no individual satisfies the constr
 OPTIMUM_DEAD_END = Wording(K.DEAD_END, "no configuration meets the pose with {requirement} within {limit:g}° "
                                        "per joint of any path that reaches step {reached} (θ1 grid {grid})")
 OPTIMUM7_DEAD_END = Wording(K.DEAD_END, "no configuration meets the pose with {requirement} within {limit:g}° "
-                                        "per joint of any path that reaches step {reached} ({parameter} grid "
-                                        "{grid}, every branch)")
+                                        "per joint of any path that reaches step {reached} ({sampling})")
 OPTIMUM_TOOL = Wording(K.TOOL, "the pose puts the tool {depth:.2f} mm into the obstacle (at most {allowed:g} mm)")
 OPTIMUM_RANGE = Wording(K.RANGE, "the least-displacement path takes joint {joint} out of its range "
                                  "[{low:.4g}, {high:.4g}] rad; the programme models only ranges narrower than "

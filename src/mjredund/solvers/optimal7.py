@@ -30,7 +30,10 @@ the cost never rises; levels shrink the spacing by optimal's factor down to ``re
 re-centred until it gains less than optimal's least gain. The last level's gain is the ``bound``
 the record gives: how much a finer grid could still be expected to gain (an estimate, not a proof:
 it is what the last, finest refinement still found). ``certified`` says that every branch was
-sampled by construction (the closed forms); an arm without one is refused.
+sampled by construction (the closed forms). An arm without a closed form takes its sets from
+selfmotion7's continuation instead (restarts seeded by the step), its samples a continuation step
+apart, without boundary points, subdivision or refinement, and is not certified: a curve no restart
+found is missing.
 
 The transitions are found by sorting the previous step's reached states along the joint they spread
 most over and reading the window of ± MAX_JOINT_STEP about each state's value of that joint: the
@@ -95,7 +98,7 @@ class _Task:
     """What the programme reads of a problem: the closed form, the references 1 … K as poses, the joint
     ranges, and the compiled requirement (two cores: the CCPs' and the guarded links')."""
 
-    solver: s7.ArmAngleSolver | s7.Q7Solver
+    solver: s7.ArmAngleSolver | s7.Q7Solver | None  # None: the continuation's
     pos: np.ndarray  # (K, 3) [m]
     rot: np.ndarray  # (K, 3, 3)
     home: np.ndarray  # (7,) [rad]
@@ -106,7 +109,7 @@ class _Task:
     links: ck.Core
     link_need: float  # [m]
     use_points: bool
-    closed: _Closed  # the closed form as the kernels read it
+    closed: _Closed | None  # the closed form as the kernels read it
     grid: np.ndarray  # (P,) the parameter's grid [rad]
     spacing: float  # [rad]
     cyclic: bool  # the parameter goes round (ψ), so the last grid cell joins the first
@@ -115,13 +118,12 @@ class _Task:
     def of(cls, problem: SpatialProblem, params: OptimalParams) -> _Task:
         arm = problem.arm
         solver = s7.solver_for(arm.model, "ee")
-        if solver is None:
-            raise ParameterError(f"the optimum needs a closed-form self-motion (an SRS arm or a Panda-like one); "
-                                 f"{arm.name}'s chain has neither")
         refs = problem.pose_references[1:]
         spacing = 2 * math.pi / params.grid
         cyclic = isinstance(solver, s7.ArmAngleSolver)
-        if cyclic:
+        if solver is None:  # the continuation's curves, sampled a step apart
+            grid, spacing = np.empty(0), s7.ContinuationParams().step
+        elif cyclic:
             grid = solver.grid(params.grid)
         else:
             low, high = solver.kin.ranges[6]
@@ -131,11 +133,16 @@ class _Task:
         links = core_of(replace(problem, clearance=REQUIREMENTS["links"]))
         point_need, link_need = problem.requirement.planned_needs(problem.d0)
         use_points = not problem.requirement.guards_links
-        ranges = solver.kin.ranges
+        ranges = arm.joint_ranges
         wrap = ~(np.isfinite(ranges[:, 0]) & np.isfinite(ranges[:, 1]) & (ranges[:, 1] - ranges[:, 0] < 2 * math.pi))
         return cls(solver, refs[:, :3].copy(), refs[:, 3:].reshape(-1, 3, 3).copy(), arm.home.astype(float),
                    ranges, wrap, core_of(problem) if use_points else links, float(point_need), links,
-                   float(link_need), use_points, _Closed.of(solver), grid, spacing, cyclic)
+                   float(link_need), use_points, None if solver is None else _Closed.of(solver), grid, spacing, cyclic)
+
+    @property
+    def method(self) -> str:
+        """How the self-motion sets are sampled: selfmotion7's method name."""
+        return "continuation" if self.solver is None else self.solver.method
 
     @property
     def steps(self) -> int:
@@ -251,9 +258,7 @@ def _grid_states(task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     ks, bs, par, q = ks[live], bs[live], par[live], q[live]  # a state not allowed takes no part
     count = np.bincount(ks, minlength=steps)
     size = max(1, int(count.max(initial=0)))
-    if steps * size * _STATE_BYTES > MAX_PROGRAMME_BYTES:
-        raise ParameterError(f"the optimum's programme would take about {steps * size * _STATE_BYTES / 2 ** 30:.1f} "
-                             f"GiB ({steps} steps × {size} states, the grid subdivided), at most 2 GiB: lower `grid`")
+    _check_slots(steps, size)
     order = np.argsort(ks, kind="stable")
     ks, bs, par, q = ks[order], bs[order], par[order], q[order]
     slot = np.arange(len(ks)) - np.concatenate([[0], np.cumsum(count)[:-1]])[ks]
@@ -263,6 +268,32 @@ def _grid_states(task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     lab_all = np.zeros((steps, size), np.int64)
     q_all[ks, slot], live_all[ks, slot], par_all[ks, slot], lab_all[ks, slot] = q, True, par, bs
     return q_all, live_all, par_all, lab_all
+
+
+def _continuation_states(problem: SpatialProblem, task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                          np.ndarray]:
+    """Without a closed form, the states are the samples of the curves :func:`selfmotion7.continuation`
+    finds at each reference (its random restarts seeded by the step): the layout of :func:`_grid_states`,
+    the parameter the arc length along a curve and the label its index."""
+    sets = [s7.continuation(problem.arm.model, task.pos[k], task.rot[k], "ee", rng=np.random.default_rng(k))
+            for k in range(task.steps)]
+    size = max(1, max(len(m.q) for m in sets))
+    _check_slots(task.steps, size)
+    q = np.full((task.steps, size, 7), np.nan)
+    live = np.zeros((task.steps, size), bool)
+    par = np.full((task.steps, size), np.nan)
+    lab = np.zeros((task.steps, size), np.int64)
+    for k, m in enumerate(sets):
+        n = len(m.q)
+        q[k, :n], par[k, :n], lab[k, :n] = m.q, m.parameter, m.branch
+        live[k, :n] = task.margins(m.q) >= _INSIDE if n else False
+    return q, live, par, lab
+
+
+def _check_slots(steps: int, size: int) -> None:
+    if steps * size * _STATE_BYTES > MAX_PROGRAMME_BYTES:
+        raise ParameterError(f"the optimum's programme would take about {steps * size * _STATE_BYTES / 2 ** 30:.1f} "
+                             f"GiB ({steps} steps × {size} states, the grid subdivided), at most 2 GiB: lower `grid`")
 
 
 def _best_path(task: _Task, q, live, parameter, label) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, int]:
@@ -308,6 +339,13 @@ def _unwrapped(task: _Task, q: np.ndarray) -> np.ndarray:
     return path
 
 
+def _sampling(task: _Task, size: int) -> str:
+    """How the programme sampled the self-motion sets, in words."""
+    if task.closed is None:
+        return f"the curves the continuation found, up to {size} samples a step: not certified complete"
+    return f"{task.method} grid {len(task.grid)}, every branch"
+
+
 def _requirement(problem: SpatialProblem) -> str:
     """The requirement the programme's states meet, in words (a spatial arm's guarded links are its
     ``guarded_link_geom_ids``: every link when it has a tool capsule)."""
@@ -323,13 +361,14 @@ def plan(problem: SpatialProblem, params: OptimalParams | None = None) -> Plan7:
         raise ParameterError(f"the optimum searches one degree of redundancy (n − m = 1); the task has {r}")
     task = _Task.of(problem, params)
     _check_memory(task)
-    words = dict(parameter=task.solver.method, certified=True, spacing=task.spacing)
-    q, live, parameter, label = _grid_states(task)
+    certified = task.closed is not None
+    words = dict(parameter=task.method, certified=certified, spacing=task.spacing)
+    q, live, parameter, label = _grid_states(task) if certified else _continuation_states(problem, task)
     path_q, path_par, path_lab, grid_cost, reached = _best_path(task, q, live, parameter, label)
     if reached < task.steps:
         step = reached + 1
         failure = failures.OPTIMUM7_DEAD_END(requirement=_requirement(problem), limit=math.degrees(MAX_JOINT_STEP),
-                                             reached=reached, parameter=task.solver.method, grid=len(task.grid))
+                                             reached=reached, sampling=_sampling(task, q.shape[1]))
         return Plan7(_unwrapped(task, path_q), grid_cost, grid_cost, 0, None, finest=None, failed_step=step,
                      message=failures.step_prefix(step) + failure.text, failure_kind=failure.kind, **words)
     arm = problem.arm
@@ -344,7 +383,7 @@ def plan(problem: SpatialProblem, params: OptimalParams | None = None) -> Plan7:
                      **words)
     passes, cost, bound, finest = 0, grid_cost, None, None
     spacing = task.spacing / 2
-    while params.refine and spacing >= params.refine_tol:
+    while params.refine and certified and spacing >= params.refine_tol:
         before = cost
         for _ in range(_MAX_PASSES):
             passes += 1
@@ -386,7 +425,8 @@ def record(out: Plan7, params: OptimalParams) -> dict:
     branch (``certified``), the grid's parameter spacing and the joints' (``grid_spacing``,
     ``joint_spacing``), the refinement's finest spacing and its last level's gain (``bound``) [rad]."""
     return {**params.record(), "parameter": out.parameter, "certified": out.certified, "grid_spacing": out.spacing,
-            "joint_spacing": out.spacing / _JOINT_SUBDIVISION, "finest_spacing": out.finest,
+            "joint_spacing": out.spacing / _JOINT_SUBDIVISION if out.certified else out.spacing,
+            "finest_spacing": out.finest,
             "grid_cost": out.grid_cost, "bound": out.bound}
 
 
