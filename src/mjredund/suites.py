@@ -551,6 +551,18 @@ def model_name(model) -> str:
     return bytes(model.names).split(b"\0", 1)[0].decode()
 
 
+def is_spatial_suite(path: str | Path) -> bool:
+    """Whether a suite file generates seven-joint tasks (:mod:`mjredund.spatial_suites`): it names an arm
+    (the key ``arm``, at the top or in a family), which a planar suite has no key for. A file that is not
+    valid TOML is left to the planar parser, which says so."""
+    try:
+        doc = tomllib.loads(read_text(Path(path), "suite file"))
+    except ValueError:
+        return False
+    families = doc.get("family", [])
+    return "arm" in doc or (isinstance(families, list) and any(isinstance(f, dict) and "arm" in f for f in families))
+
+
 def load_tasks(spec: str | Path,
                progress: Callable[[str], None] | None = None) -> tuple[list[Task], Generation | None]:
     """The tasks of ``--tasks``: a suite file (.toml), a folder of MJCF files, or one MJCF file; ``progress``
@@ -564,6 +576,12 @@ def load_tasks(spec: str | Path,
     if not path.is_file():
         raise MjRedundError(f"--tasks: no such file or folder: {path}")
     if path.suffix == ".toml":
+        if is_spatial_suite(path):
+            from mjredund import spatial_suites  # it builds on this module
+
+            spatial = spatial_suites.run(path)
+            tasks = [Task(t.name, t.model, 7, t.suite, spatial_arm=t.arm_name) for t in spatial.tasks]
+            return tasks, Generation(tasks, spatial.draws, spatial.rejected)
         gen = generate(read_suite(path), progress=progress)
         return gen.tasks, gen
     if path.suffix == ".xml":
