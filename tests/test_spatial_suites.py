@@ -233,3 +233,17 @@ def test_a_bad_tilt_gets_one_line(numbers, message):
     with pytest.raises(ModelError, match=message) as err:
         spatial_arm(mujoco.MjModel.from_xml_string(text))
     assert "\n" not in str(err.value)
+
+
+def test_a_sweep_reads_a_spatial_suite_as_tasks_of_its_arms(small, tmp_path):
+    from mjredund import suites
+
+    path, generation = small
+    tasks, gen = suites.load_tasks(path)
+    assert suites.is_spatial_suite(path) and not suites.is_spatial_suite(MODELS.parent / "suites" / "standard.toml")
+    assert [(t.task_id, t.name, t.spatial_arm, t.n_joints) for t in tasks] == [
+        (t.task_id, t.name, t.arm_name, 7) for t in generation.tasks]
+    assert gen.draws >= len(tasks)
+    far = tmp_path / "far.toml"
+    far.write_text('name = "far"\ncount = 1\npost_distance = 1.5\n')  # no arm key: the Panda, spatial still
+    assert suites.is_spatial_suite(far)

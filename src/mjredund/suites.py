@@ -552,15 +552,19 @@ def model_name(model) -> str:
 
 
 def is_spatial_suite(path: str | Path) -> bool:
-    """Whether a suite file generates seven-joint tasks (:mod:`mjredund.spatial_suites`): it names an arm
-    (the key ``arm``, at the top or in a family), which a planar suite has no key for. A file that is not
-    valid TOML is left to the planar parser, which says so."""
+    """Whether a suite file generates seven-joint tasks (:mod:`mjredund.spatial_suites`): a key of its own,
+    at the top or in a family, is one of that generator's that a planar suite does not have (``arm``,
+    ``post_distance``, ``steps``, …). A file that is not valid TOML is left to the planar parser, which
+    says so."""
+    from mjredund import spatial_suites  # it builds on this module
+
     try:
         doc = tomllib.loads(read_text(Path(path), "suite file"))
     except ValueError:
         return False
     families = doc.get("family", [])
-    return "arm" in doc or (isinstance(families, list) and any(isinstance(f, dict) and "arm" in f for f in families))
+    keys = set(doc).union(*(f for f in families if isinstance(f, dict))) if isinstance(families, list) else set(doc)
+    return bool(keys & (set(spatial_suites.FAMILY_KEYS) - set(FAMILY_KEYS) - SUITE_KEYS))
 
 
 def load_tasks(spec: str | Path,
@@ -577,7 +581,7 @@ def load_tasks(spec: str | Path,
         raise MjRedundError(f"--tasks: no such file or folder: {path}")
     if path.suffix == ".toml":
         if is_spatial_suite(path):
-            from mjredund import spatial_suites  # it builds on this module
+            from mjredund import spatial_suites
 
             spatial = spatial_suites.run(path)
             tasks = [Task(t.name, t.model, 7, t.suite, spatial_arm=t.arm_name) for t in spatial.tasks]
