@@ -194,6 +194,7 @@ def test_a_database_of_the_schema_before_arms_is_read_as_it_is_and_upgraded(seri
     db.write_bytes(serial_db.read_bytes())
     con = sqlite3.connect(db)
     con.execute("ALTER TABLE tasks DROP COLUMN arm")
+    con.execute("ALTER TABLE tasks DROP COLUMN split")  # version 4's, which version 2 lacks as well
     con.execute("PRAGMA user_version = 2")
     con.commit()
     con.close()

@@ -16,11 +16,13 @@ from mjredund.errors import MjRedundError
 
 # 2: runs.failure_kind and runs.sim_failure_kind (the names of mjredund.failures.FailureKind).
 # 3: tasks.arm (a spatial arm's model name).
-SCHEMA_VERSION = 3
+# 4: tasks.split (train / test, mjredund.suites.split_of) and the table tuned (mjredund.tuning).
+SCHEMA_VERSION = 4
 # The columns each version added to the one before, by the older version: a database of that version is
 # read as it is (the columns read as NULL) and brought up to date by create(). Version 2 could sweep only
-# the planar arm, so NULL is each of its tasks' arm.
-UPGRADES = {2: (("tasks", "arm", "TEXT"),)}
+# the planar arm, so NULL is each of its tasks' arm; a task of version 3 gets its split when a sweep
+# stores it again. A new table (tuned) is made by create() and needs no entry.
+UPGRADES = {2: (("tasks", "arm", "TEXT"),), 3: (("tasks", "split", "TEXT"),)}
 
 # Figures of the result record stored as columns, in the record's units; with --sim also SIM_COLUMNS.
 RUN_FIGURES = (
@@ -62,7 +64,8 @@ CREATE TABLE IF NOT EXISTS tasks (
   optimum_links REAL,
   feasible_ccp INTEGER,              -- 1 / 0 where known (the optimum runs on the task), else NULL
   feasible_links INTEGER,
-  arm TEXT                           -- a spatial arm's model name (<mujoco model=…>); NULL: the planar arm
+  arm TEXT,                          -- a spatial arm's model name (<mujoco model=…>); NULL: the planar arm
+  split TEXT                         -- train / test (mjredund.suites.split_of); NULL: stored before splits
 );
 CREATE TABLE IF NOT EXISTS runs (
   run_key TEXT PRIMARY KEY,          -- sha256 of task_id, method, mode, seed, canonical params, version
@@ -80,6 +83,21 @@ CREATE TABLE IF NOT EXISTS runs (
   started_at TEXT NOT NULL,          -- ISO 8601, UTC
   wall_s REAL,
   CHECK ((status = 'ok') = (failure_kind IS NULL))  -- every failure has a kind, error and timeout too
+);
+-- The best configuration per method and mode that mjredund.tuning.tune found on the training split.
+CREATE TABLE IF NOT EXISTS tuned (
+  method TEXT NOT NULL,
+  mode TEXT NOT NULL,
+  config TEXT NOT NULL,              -- JSON object of the search point (tuning.realise makes a task's params)
+  train_tasks INTEGER NOT NULL,
+  train_runs INTEGER NOT NULL,
+  train_success REAL NOT NULL,       -- share of the training runs of status ok
+  train_gap_median REAL,             -- median Σ|Δθ| ÷ optimum of its ok runs where the optimum is known
+  train_mean_total REAL,             -- mean Σ|Δθ| [rad] of its ok runs
+  configs INTEGER NOT NULL,          -- configurations searched
+  version TEXT NOT NULL,
+  tuned_at TEXT NOT NULL,            -- ISO 8601, UTC
+  PRIMARY KEY (method, mode)
 );
 CREATE INDEX IF NOT EXISTS runs_by_method ON runs (method, mode);
 CREATE INDEX IF NOT EXISTS runs_by_task ON runs (task_id);

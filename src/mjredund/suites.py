@@ -54,12 +54,21 @@ FAMILY_KEYS = {
 }
 HOME_RULES = ("random", "widest")
 SUITE_KEYS = {"name", "seed", "count", "feasible_only", "models", "contour_steps", "contour_step_deg",
-              "family"}
+              "family", "train_fraction"}
 MIN_JOINTS = 4
 MAX_NAME = 64  # characters of a suite's or a family's name
 _NOT_IN_NAMES = "/\\\"<>&|`"  # path separators, markup and table cells: a name is also a file and a label
 MAX_SEED = 2**63 - 1  # fits the results database
 MAX_TASKS = 10_000  # generated tasks of one suite: ~10 kB of MJCF each, kept in memory and in the database
+SPLITS = ("train", "test")
+DEFAULT_TRAIN_FRACTION = 0.5
+
+
+def split_of(task_id: str, train_fraction: float = DEFAULT_TRAIN_FRACTION) -> str:
+    """"train" or "test": the task's split, from its id alone (the first 16 hex digits as a number below
+    ``train_fraction``·2⁶⁴ is "train"), so a task keeps its split whatever other tasks a sweep holds, on
+    every machine."""
+    return SPLITS[0] if int(task_id[:16], 16) < train_fraction * 2**64 else SPLITS[1]
 
 
 @dataclass
@@ -74,12 +83,18 @@ class Task:
     feasible: dict[str, bool] = field(default_factory=dict)
     optimum: dict[str, float | None] = field(default_factory=dict)
     spatial_arm: str | None = None  # a spatial arm's model name (<mujoco model=…>); None: the planar arm
+    train_fraction: float = DEFAULT_TRAIN_FRACTION  # its suite file's, which decides its split
     # method -> why it cannot run on the task (None: it can); asked once, the model is compiled for it.
     _why_not: dict[str, str | None] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def task_id(self) -> str:
         return hashlib.sha256(self.model.encode()).hexdigest()
+
+    @property
+    def split(self) -> str:
+        """"train" or "test" (:func:`split_of`)."""
+        return split_of(self.task_id, self.train_fraction)
 
     def arm(self):
         """The task's planar :class:`~mjredund.model.Arm` or :class:`~mjredund.spatial_task.SpatialArm`."""
@@ -106,6 +121,7 @@ class Suite:
     contour_steps: int
     contour_step: float  # [rad]
     families: tuple[dict[str, Any], ...]  # each with "name", "weight" and every FAMILY_KEYS entry
+    train_fraction: float = DEFAULT_TRAIN_FRACTION  # of its tasks' ids in the training split (split_of)
 
 
 @dataclass
@@ -166,7 +182,10 @@ def read_suite(path: str | Path) -> Suite:
     for m in paths:
         if not m.is_file():
             raise MjRedundError(f"{where}: model file not found: {m}")
-    return Suite(name, seed, count, feasible_only, paths, steps, math.radians(step_deg), families)
+    fraction = _number(doc.get("train_fraction", DEFAULT_TRAIN_FRACTION), "train_fraction", where)
+    if not 0 < fraction < 1:
+        raise MjRedundError(f"{where}: 'train_fraction' must be in (0, 1), it is {fraction!r}")
+    return Suite(name, seed, count, feasible_only, paths, steps, math.radians(step_deg), families, fraction)
 
 
 def _integer(value, key, where, low, high=None) -> int:
@@ -464,6 +483,8 @@ def generate(suite: Suite, feasibility: Callable[[Task], None] | None = None,
     a candidate takes about a second).
     """
     gen = Generation([task_from_file(p, suite.name) for p in suite.models])
+    for t in gen.tasks:
+        t.train_fraction = suite.train_fraction
     rng = np.random.default_rng(suite.seed)
     feasibility = task_feasibility if feasibility is None else feasibility
     counts = _apportion(suite.count, [f["weight"] for f in suite.families]) if suite.count else []
@@ -493,7 +514,7 @@ def generate(suite: Suite, feasibility: Callable[[Task], None] | None = None,
             except ModelError:  # the contour leaves the arm's reach somewhere
                 gen.rejected["out of reach"] += 1
                 continue
-            task = Task(name, text, len(d.lengths), suite.name)
+            task = Task(name, text, len(d.lengths), suite.name, train_fraction=suite.train_fraction)
             if suite.feasible_only:
                 feasibility(task)
                 if task.feasible and not any(task.feasible.values()):

@@ -109,6 +109,16 @@ def plan_cases(tasks: Sequence, methods: Sequence[str], modes: Sequence[str], se
     return cases
 
 
+def select_split(tasks: Sequence, split: str) -> list:
+    """The tasks of ``split`` ("train", "test", or "all" for every task), in their order
+    (:func:`mjredund.suites.split_of` of each task's id and its suite's training fraction)."""
+    from mjredund.suites import SPLITS
+
+    if split not in (*SPLITS, "all"):
+        raise MjRedundError(f"--split takes {', '.join(SPLITS)} or all, not '{split}'")
+    return [t for t in tasks if split in ("all", t.split)]
+
+
 def left_out(tasks: Sequence, methods: Sequence[str]) -> dict[str, list[str]]:
     """Per method that cannot run on some of the tasks: why, once per task it is left out on
     (:func:`plan_cases`)."""
@@ -664,8 +674,11 @@ def _open(path) -> Any:
 def _store_tasks(con, tasks: Sequence) -> None:
     with con:
         for t in tasks:
-            con.execute("INSERT OR IGNORE INTO tasks (task_id, name, suite, n_joints, model, arm) "
-                        "VALUES (?, ?, ?, ?, ?, ?)", (t.task_id, t.name, t.suite, t.n_joints, t.model, t.spatial_arm))
+            con.execute("INSERT OR IGNORE INTO tasks (task_id, name, suite, n_joints, model, arm, split) "
+                        "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                        (t.task_id, t.name, t.suite, t.n_joints, t.model, t.spatial_arm, t.split))
+            # A task stored before splits (schema 3) gets its split now; a stored one is never changed.
+            con.execute("UPDATE tasks SET split = ? WHERE task_id = ? AND split IS NULL", (t.split, t.task_id))
             if t.feasible:
                 _store_feasibility(con, t.task_id, {m: (t.feasible[m], t.optimum.get(m)) for m in t.feasible})
 

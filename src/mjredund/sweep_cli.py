@@ -30,6 +30,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--tasks", required=True, metavar="T",
                    help="a suite file (.toml), a folder of MJCF models, or one MJCF model; the planar arm or a "
                         "spatial one (a model with the custom numeric contour_height, e.g. models/panda.xml)")
+    p.add_argument("--split", default="all", choices=("train", "test", "all"),
+                   help="sweep only the tasks of the training or the held-out split, by each task's id and its "
+                        "suite's train_fraction (default: all)")
     p.add_argument("--methods", default="all", metavar="LIST",
                    help="comma-separated method names, or all (default: all)")
     p.add_argument("--modes", default=",".join(CLEARANCE_MODES), metavar="LIST",
@@ -179,6 +182,12 @@ def _plan(args: argparse.Namespace, methods, modes, seeds, grids, say) -> tuple[
     from mjredund import suites, sweep
 
     tasks, gen = suites.load_tasks(args.tasks, progress=say)
+    every = len(tasks)
+    tasks = sweep.select_split(tasks, args.split)
+    if not tasks:
+        raise ParameterError(f"--split {args.split}: none of the {every} tasks is in that split")
+    if len(tasks) < every:
+        say(f"split {args.split}: {len(tasks)} of {every} tasks")
     if args.sim:
         from mjredund.arms import task_steps
         from mjredund.simulate import check_step_time
