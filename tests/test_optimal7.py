@@ -82,6 +82,7 @@ def test_the_path_meets_every_pose_the_step_rule_and_the_contract(plans):
         assert problem.first_violation(out.q) is None
         assert abs(out.cost - total_joint_displacement(out.q)) < 1e-9
         assert out.certified and out.parameter == ("q7" if problem.arm.name == "panda" else "arm angle")
+        assert out.apart == 0  # no singular passage the subdivision could not close
 
 
 def test_the_optimum_is_at_most_every_method_that_succeeds(arm, plans):
@@ -191,4 +192,4 @@ def test_an_arm_without_a_closed_form_gets_the_continuations_optimum_uncertified
     assert result.success and problem.first_violation(result.q) is None
     assert np.abs(problem.pose_error(result.q[1:], np.arange(1, 3))).max() < 1e-9
     assert result.params["certified"] is False and result.params["parameter"] == "continuation"
-    assert result.params["bound"] is None
+    assert result.params["bound"] is None and result.params["cells_apart"] is None

@@ -88,6 +88,7 @@ class Plan7:
     finest: float | None  # [rad] the last refinement level's spacing
     parameter: str  # the closed form's curve parameter: "arm angle" or "q7"
     certified: bool
+    apart: int | None  # cells of a label left further apart than the joint spacing (None: continuation)
     failed_step: int | None = None
     message: str = "ok"
     failure_kind: FailureKind | None = None
@@ -185,12 +186,12 @@ def _check_memory(task: _Task) -> None:
                              f"steps × {_LABELS} branches × {len(task.grid)} grid values), at most 2 GiB: lower `grid`")
 
 
-def _gap(task: _Task, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The largest joint difference [rad] between configurations ``a`` and ``b`` ``(..., 7)`` (a wrapped
-    joint's the shorter way round)."""
-    d = np.abs(a - b)
-    d[..., task.wrap] = np.minimum(d[..., task.wrap], 2 * math.pi - d[..., task.wrap])
-    return d.max(axis=-1)
+def _gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The largest joint difference [rad] between configurations ``a`` and ``b`` ``(..., 7)``, each the
+    shorter way round: a joint's value jumps by a turn where it passes the end of the representatives
+    (selfmotion7.into_range's), outside its range, and that is no gap in the set."""
+    d = np.mod(np.abs(a - b), 2 * math.pi)
+    return np.minimum(d, 2 * math.pi - d).max(axis=-1)
 
 
 def _cells(task: _Task, ks: np.ndarray, bs: np.ndarray, par: np.ndarray):
@@ -209,9 +210,10 @@ def _cells(task: _Task, ks: np.ndarray, bs: np.ndarray, par: np.ndarray):
     return order, lo, hi, np.where(hi > lo, par[hi], par[hi] + 2 * math.pi)
 
 
-def _grid_states(task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _grid_states(task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """The grid's states, its boundary points and subdivisions: q ``(K, S, 7)``, live, parameter and label
-    ``(K, S)``, the allowed states of a step in no particular order (unused slots not live)."""
+    ``(K, S)``, the allowed states of a step in no particular order (unused slots not live), and the
+    cells still further apart than the joint spacing after _MAX_SUBDIVISIONS halvings."""
     steps, grid = task.steps, task.grid
     p = len(grid)
     q, live = task.states(np.repeat(np.arange(steps), p), np.tile(grid, steps))
@@ -242,7 +244,7 @@ def _grid_states(task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     a_k, a_b, a_t, a_q = ks[order][lo], bs[order][lo], par[order][lo], q[order][lo]
     b_t, b_q = t_hi, q[order][hi]
     for _ in range(_MAX_SUBDIVISIONS):
-        split = np.isfinite(a_q).all(-1) & np.isfinite(b_q).all(-1) & (_gap(task, a_q, b_q) > task.joint_spacing)
+        split = np.isfinite(a_q).all(-1) & np.isfinite(b_q).all(-1) & (_gap(a_q, b_q) > task.joint_spacing)
         if not split.any():
             break
         a_k, a_b, a_t, a_q, b_t, b_q = a_k[split], a_b[split], a_t[split], a_q[split], b_t[split], b_q[split]
@@ -254,6 +256,8 @@ def _grid_states(task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
         a_k, a_b = np.concatenate([a_k, a_k]), np.concatenate([a_b, a_b])
         a_t, b_t = np.concatenate([a_t, mid]), np.concatenate([mid, b_t])
         a_q, b_q = np.concatenate([a_q, qm]), np.concatenate([qm, b_q])
+    apart = int((np.isfinite(a_q).all(-1) & np.isfinite(b_q).all(-1) & (_gap(a_q, b_q) > task.joint_spacing))
+                .sum())
     ks, bs, par, q, live = (np.concatenate(x) for x in zip(*new, strict=True))
     ks, bs, par, q = ks[live], bs[live], par[live], q[live]  # a state not allowed takes no part
     count = np.bincount(ks, minlength=steps)
@@ -267,11 +271,11 @@ def _grid_states(task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     par_all = np.full((steps, size), np.nan)
     lab_all = np.zeros((steps, size), np.int64)
     q_all[ks, slot], live_all[ks, slot], par_all[ks, slot], lab_all[ks, slot] = q, True, par, bs
-    return q_all, live_all, par_all, lab_all
+    return q_all, live_all, par_all, lab_all, apart
 
 
 def _continuation_states(problem: SpatialProblem, task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                                          np.ndarray]:
+                                                                          np.ndarray, None]:
     """Without a closed form, the states are the samples of the curves :func:`selfmotion7.continuation`
     finds at each reference (its random restarts seeded by the step): the layout of :func:`_grid_states`,
     the parameter the arc length along a curve and the label its index."""
@@ -287,7 +291,7 @@ def _continuation_states(problem: SpatialProblem, task: _Task) -> tuple[np.ndarr
         n = len(m.q)
         q[k, :n], par[k, :n], lab[k, :n] = m.q, m.parameter, m.branch
         live[k, :n] = task.margins(m.q) >= _INSIDE if n else False
-    return q, live, par, lab
+    return q, live, par, lab, None
 
 
 def _check_slots(steps: int, size: int) -> None:
@@ -363,7 +367,8 @@ def plan(problem: SpatialProblem, params: OptimalParams | None = None) -> Plan7:
     _check_memory(task)
     certified = task.closed is not None
     words = dict(parameter=task.method, certified=certified, spacing=task.spacing)
-    q, live, parameter, label = _grid_states(task) if certified else _continuation_states(problem, task)
+    q, live, parameter, label, apart = _grid_states(task) if certified else _continuation_states(problem, task)
+    words["apart"] = apart
     path_q, path_par, path_lab, grid_cost, reached = _best_path(task, q, live, parameter, label)
     if reached < task.steps:
         step = reached + 1
@@ -423,10 +428,11 @@ def load_kernels(problem: SpatialProblem) -> None:
 def record(out: Plan7, params: OptimalParams) -> dict:
     """The optimal method's record of ``out``: the parameters, and whether the closed form sampled every
     branch (``certified``), the grid's parameter spacing and the joints' (``grid_spacing``,
-    ``joint_spacing``), the refinement's finest spacing and its last level's gain (``bound``) [rad]."""
+    ``joint_spacing``) with the cells the subdivision left further apart (``cells_apart``: singular
+    passages), the refinement's finest spacing and its last level's gain (``bound``) [rad]."""
     return {**params.record(), "parameter": out.parameter, "certified": out.certified, "grid_spacing": out.spacing,
             "joint_spacing": out.spacing / _JOINT_SUBDIVISION if out.certified else out.spacing,
-            "finest_spacing": out.finest,
+            "cells_apart": out.apart, "finest_spacing": out.finest,
             "grid_cost": out.grid_cost, "bound": out.bound}
 
 
