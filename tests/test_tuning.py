@@ -86,25 +86,22 @@ def test_a_suite_sets_its_train_fraction(tmp_path):
     assert all(t.train_fraction == 0.99 for t in tasks)
 
 
-@pytest.mark.parametrize(("args", "says"), [
-    (["--split", "foo"], "--split"),
-    (["--train-fraction-suite"], "train_fraction"),
-])
-def test_bad_split_input_is_one_line_exit_2_and_creates_nothing(suite, tmp_path, capsys, args, says):
-    db = tmp_path / "x.sqlite"
-    if args == ["--train-fraction-suite"]:
-        bad = tmp_path / "bad.toml"
-        bad.write_text(SUITE + "train_fraction = 1.0\n")
-        args = ["--tasks", str(bad)]
-    else:
-        args = ["--tasks", str(suite), *args]
-    with pytest.raises(SystemExit) as exc:
-        code = sweep_cli.main([*args, "--methods", "gpm-mxdc", "--workers", "0", "--db", str(db)])
-        raise SystemExit(code)
-    assert exc.value.code == 2
+def _refused(capsys, argv: list[str], says: str, db: Path) -> None:
+    assert sweep_cli.main([*argv, "--methods", "gpm-mxdc", "--workers", "0", "--db", str(db)]) == 2
     err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and says in err
+    assert len(err.strip().splitlines()) == 1 and says in err and "Traceback" not in err
     assert not db.exists()
+
+
+def test_an_unknown_split_is_one_line_exit_2_and_creates_nothing(suite, tmp_path, capsys):
+    _refused(capsys, ["--tasks", str(suite), "--split", "foo"], "--split", tmp_path / "x.sqlite")
+
+
+@pytest.mark.parametrize("fraction", ["0", "1", "1.5", "-0.25", '"half"', "true"])
+def test_a_train_fraction_outside_0_1_is_one_line_exit_2_and_creates_nothing(tmp_path, capsys, fraction):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SUITE + f"train_fraction = {fraction}\n")
+    _refused(capsys, ["--tasks", str(bad)], "train_fraction", tmp_path / "x.sqlite")
 
 
 def test_select_split_refuses_another_name(tasks):
