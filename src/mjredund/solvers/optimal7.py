@@ -179,6 +179,7 @@ class _Task:
 
 
 def _check_memory(task: _Task) -> None:
+    """ParameterError, before the grid is sampled, when its programme would pass MAX_PROGRAMME_BYTES."""
     states = task.steps * _LABELS * len(task.grid) * 2  # the grid's nodes and at most one boundary point a cell
     need = states * _STATE_BYTES
     if need > MAX_PROGRAMME_BYTES:
@@ -295,6 +296,8 @@ def _continuation_states(problem: SpatialProblem, task: _Task) -> tuple[np.ndarr
 
 
 def _check_slots(steps: int, size: int) -> None:
+    """ParameterError, before the programme's arrays are made, when ``steps × size`` slots would pass
+    MAX_PROGRAMME_BYTES."""
     if steps * size * _STATE_BYTES > MAX_PROGRAMME_BYTES:
         raise ParameterError(f"the optimum's programme would take about {steps * size * _STATE_BYTES / 2 ** 30:.1f} "
                              f"GiB ({steps} steps × {size} states, the grid subdivided), at most 2 GiB: lower `grid`")
