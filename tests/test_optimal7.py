@@ -193,3 +193,27 @@ def test_an_arm_without_a_closed_form_gets_the_continuations_optimum_uncertified
     assert np.abs(problem.pose_error(result.q[1:], np.arange(1, 3))).max() < 1e-9
     assert result.params["certified"] is False and result.params["parameter"] == "continuation"
     assert result.params["bound"] is None and result.params["cells_apart"] is None
+
+
+def test_a_post_on_the_contour_is_named_by_the_optimum_at_the_step_every_method_fails(tmp_path):
+    """A small post on the tool's path at reference 12 (30 mm behind the tip): the optimum proves that no
+    configuration meets reference 6, where the tool first reaches it, and every method stops there too."""
+    from mjredund.arms import load_any, problem_for
+    from mjredund.solvers import METHODS, solve
+
+    arm = load_spatial_arm(MODELS / "panda.xml")
+    ref = SpatialProblem(arm).pose_references[12]
+    centre = ref[:3] - 0.03 * ref[3:].reshape(3, 3)[:, 2]
+    text = (MODELS / "panda.xml").read_text()
+    text = text.replace('data="obstacle table"', 'data="obstacle obstacle2 table"')
+    text = text.replace("  <worldbody>\n", '  <worldbody>\n    <geom name="obstacle2" type="sphere" size="0.015" '
+                        f'pos="{" ".join(repr(float(c)) for c in centre)}" contype="0" conaffinity="1"/>\n', 1)
+    text = text.replace('name="contour_steps" data="60"', 'name="contour_steps" data="20"')
+    path = tmp_path / "blocked.xml"
+    path.write_text(text)
+    problem = problem_for(load_any(path), "links")
+    results = {m: solve(m, problem) for m in METHODS}
+    best = results["optimal"]
+    assert not best.success and best.failed_step == 6
+    assert best.message == "step 6: the pose puts the tool 1.82 mm into the obstacle (at most 0.5 mm)"
+    assert {m: (r.success, r.failed_step) for m, r in results.items()} == {m: (False, 6) for m in METHODS}
