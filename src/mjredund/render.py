@@ -18,6 +18,7 @@ import os
 import time
 import warnings
 from collections.abc import Generator, Mapping
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
@@ -38,6 +39,8 @@ from mjredund.simulate import Rollout
 DEFAULT_FPS = 30.0
 DEFAULT_SIZE = (640, 480)  # (width, height) [px] of a single video
 DEFAULT_TILE = (480, 360)  # (width, height) [px] of one method in the comparison grid
+THUMBNAIL_SIZE = (200, 150)  # (width, height) [px] of a task's still (the report's), a few kB as PNG
+THUMBNAIL_LINE_PX = 3.0  # [px] the contour's width in a thumbnail
 CAMERA = "top"
 SPATIAL_CAMERA = "persp"  # a spatial arm's perspective view
 GL_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri"
@@ -406,9 +409,7 @@ class _SpatialTile(_Tile):
         arm, rollout, renderer = self.arm, self.rollout, self.renderer
         # The references' positions: the model's contour, or without one (or for a rollout of part of
         # it) the tool positions of the tracked references, which the solver put within ε_d of them.
-        reached = spatial_task.SPATIAL_POSE.at(arm, rollout.q_refs)[:, :3]
-        self.references = (arm.contour.references()[:, :3] if arm.contour is not None
-                           and arm.contour.steps == len(rollout.q_refs) - 1 else reached)
+        self.references = _reference_positions(arm, rollout.q_refs)
         self.trail = self._trail(3)
         self._pose(0)
         renderer.update_scene(self.data, self.camera, self.option)
@@ -480,6 +481,48 @@ class _SpatialTile(_Tile):
         _connector(scene, seg[0], seg[1], 3.0 * line, _HIGHLIGHT_RGBA)
         for end in seg:
             _sphere(scene, end, 3.0 * px, _HIGHLIGHT_RGBA)
+
+
+def _reference_positions(arm, q_refs: np.ndarray) -> np.ndarray:
+    """A spatial arm's reference positions ``(K + 1, 3)`` [m]: its contour's, or without one (or for
+    references ``q_refs`` of part of it) the tool positions there, which the solver put within ε_d of them."""
+    if arm.contour is not None and arm.contour.steps == len(q_refs) - 1:
+        return arm.contour.references()[:, :3]
+    return spatial_task.SPATIAL_POSE.at(arm, q_refs)[:, :3]
+
+
+def thumbnail(arm, size: tuple[int, int] = THUMBNAIL_SIZE) -> np.ndarray:
+    """A spatial arm's task at a glance, ``(height, width, 3)`` uint8: the arm at its home pose on its
+    videos' camera (:func:`_perspective_view`), the contour drawn, without text or zoom (unreadable at a
+    thumbnail's size). MjRedundError for a planar arm, a bad size or no off-screen GL."""
+    if not isinstance(arm, spatial_task.SpatialArm):
+        raise MjRedundError("a thumbnail is drawn of a spatial arm's task only")
+    width, height = _check_size(arm, size)
+    check_gl()
+    home = arm.home[None, :]
+    # Without a contour the references are the default task's, along the swing from home.
+    q_refs = (np.repeat(home, arm.contour.steps + 1, axis=0) if arm.contour is not None
+              else spatial_task.swing_path(arm))
+    model, camera = _perspective_view(arm, [_Still(home)])
+    data = mujoco.MjData(model)
+    data.qpos[arm.qpos_adr] = arm.home
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
+    option = mujoco.MjvOption()
+    option.sitegroup[:] = 0  # as in the videos: no sites
+    with mujoco.Renderer(model, height, width) as renderer:
+        renderer.update_scene(data, camera, option)
+        refs = _reference_positions(arm, q_refs)
+        px = _metres_per_pixel_at(renderer.scene, height, refs.mean(axis=0))
+        _polyline3(renderer.scene, refs[_decimate(refs, _LINE_STEP_PX * px)], THUMBNAIL_LINE_PX, _CONTOUR_RGBA)
+        return renderer.render().copy()
+
+
+@dataclass(frozen=True)
+class _Still:
+    """A motion that stays at one configuration: what :func:`_perspective_view` fits a still to."""
+
+    qpos: np.ndarray  # (1, n) [rad]
 
 
 def _solid_obstacles(arm) -> list[int]:

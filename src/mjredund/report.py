@@ -112,6 +112,8 @@ class ReportData:
     modes: list[str] = field(default_factory=list)
     arms: dict[str, int] = field(default_factory=dict)  # spatial arm's model name -> its tasks with runs
     heldout: list[dict[str, Any]] = field(default_factory=list)  # per tuned method and mode (_held_out)
+    # The spatial tasks with runs (_spatial_tasks): task_id, name, arm, model, feasible and methods per mode.
+    spatial_tasks: list[dict[str, Any]] = field(default_factory=list)
 
 
 def collect(con: sqlite3.Connection, source: str = "") -> ReportData:
@@ -140,7 +142,7 @@ def _collect(con: sqlite3.Connection, source: str) -> ReportData:
     step, step_values = _step_time(con, groups)
     return ReportData(source, counts, versions, groups, _summary(con, groups), gap, gap_values, seeds,
                       seed_totals, step, step_values, _success_map(con, label), _head_to_head(con, modes),
-                      _sweeps(con), methods, modes, _arms(con), _held_out(con))
+                      _sweeps(con), methods, modes, _arms(con), _held_out(con), _spatial_tasks(con, modes))
 
 
 def _task_label_sql(con: sqlite3.Connection) -> str:
@@ -158,6 +160,34 @@ def _arms(con: sqlite3.Connection) -> dict[str, int]:
         return {}
     return dict(con.execute("SELECT arm, count(*) FROM tasks WHERE arm IS NOT NULL AND task_id IN "
                             "(SELECT task_id FROM runs) GROUP BY arm ORDER BY arm"))
+
+
+_SPATIAL_TASKS_SQL = """
+SELECT t.task_id, t.name, t.arm, t.model, t.feasible_ccp, t.feasible_links, r.mode, count(DISTINCT r.method),
+       count(DISTINCT CASE WHEN r.status = 'ok' THEN r.method END)
+FROM tasks t JOIN runs r ON r.task_id = t.task_id WHERE t.arm IS NOT NULL GROUP BY t.task_id, r.mode
+"""
+
+
+def _spatial_tasks(con: sqlite3.Connection, modes: Sequence[str]) -> list[dict[str, Any]]:
+    """The spatial tasks with runs, by name: their model text (for the thumbnails), the tasks table's
+    feasibility per mode (None: unknown) and per mode the methods that ran and those of them with a success."""
+    if not resultsdb.has_column(con, "tasks", "arm"):
+        return []
+    tasks: dict[str, dict[str, Any]] = {}
+    for task_id, name, arm, model, f_ccp, f_links, mode, ran, ok in con.execute(_SPATIAL_TASKS_SQL):
+        row = tasks.setdefault(task_id, {"task_id": task_id, "name": name, "arm": arm, "model": model,
+                                         "feasible": {"ccp": f_ccp, "links": f_links}, "methods": {}})
+        row["methods"][mode] = (ok, ran)
+    return sorted(tasks.values(), key=lambda r: (r["name"], r["task_id"]))
+
+
+def thumbnail_files(data: ReportData) -> dict[str, str]:
+    """task_id -> the file of its thumbnail beside the page (``thumbs/NAME.png``; the task's id added to a
+    name that another task's shares)."""
+    slugs = [_slug(t["name"]) for t in data.spatial_tasks]
+    return {t["task_id"]: f"thumbs/{slug}{'-' + t['task_id'][:12] if slugs.count(slug) > 1 else ''}.png"
+            for t, slug in zip(data.spatial_tasks, slugs, strict=True)}
 
 
 def ordered(items: Sequence[str], preferred: Sequence[str]) -> list[str]:
@@ -452,6 +482,21 @@ def success_map_table(data: ReportData) -> Table:
     return Table("successmap", ["task", "suite", *(f"{m} {d}" for m, d in data.groups), "all"], rows)
 
 
+def spatial_tasks_table(data: ReportData, drawn: dict[str, str]) -> Table:
+    """One row per spatial task: its arm, per mode whether it is feasible and how many of the methods run
+    succeeded, and its thumbnail's file (``drawn``: task_id -> file) or –."""
+    yes_no = {1: "yes", 0: "no", None: "unknown"}
+    rows = []
+    for t in data.spatial_tasks:
+        per_mode = []
+        for mode in data.modes:
+            ok_ran = t["methods"].get(mode)
+            per_mode += [yes_no[t["feasible"].get(mode)], f"{ok_ran[0]}/{ok_ran[1]}" if ok_ran else "–"]
+        rows.append([t["name"], t["arm"], *per_mode, drawn.get(t["task_id"], "–")])
+    heads = [h for mode in data.modes for h in (f"feasible ({mode})", f"methods succeeded ({mode})")]
+    return Table("spatialtasks", ["task", "arm", *heads, "thumbnail"], rows)
+
+
 def head_to_head_table(data: ReportData, mode: str) -> Table:
     ms = data.methods
     rows = []
@@ -505,10 +550,13 @@ class Section:
     text: str
     tables: list[tuple[str, Table]]  # (caption, table)
     figures: list[tuple[str, str]]  # (file name, alt text)
+    gallery: list[tuple[str, str]] = field(default_factory=list)  # (file name, caption): small images in a row
 
 
-def sections(data: ReportData) -> list[Section]:
-    """The page's sections in order, each with its prose, tables and figure files."""
+def sections(data: ReportData, thumbnails: tuple[dict[str, str], str | None] = ({}, None)) -> list[Section]:
+    """The page's sections in order, each with its prose, tables and figure files; ``thumbnails`` are
+    the spatial tasks' drawn thumbnails (task_id -> file) and why none were drawn (None: they were, or
+    none was asked for)."""
     out = [Section("Success", "Runs per method and clearance mode, the share that met every requirement "
                    "with its 95 % Wilson interval, and the failures grouped by cause (the table at the end "
                    "says which failure kinds each cause holds).",
@@ -540,6 +588,18 @@ def sections(data: ReportData) -> list[Section]:
             + (", ".join(fail_all) if fail_all else "none") + ".")
     out.append(Section("Task × method success", text, [("", success_map_table(data))],
                        [("successmap.png", "heat map of success per task and method")]))
+    if data.spatial_tasks:
+        drawn, why_not = thumbnails
+        text = ("Each spatial task at its arm's home pose, on the camera of its videos, its contour in green; "
+                "whether some joint path meets the mode's whole requirement (the tasks table's feasibility) "
+                "and how many of the methods run on it succeeded, per mode.")
+        if why_not:
+            text += f" No thumbnails: {why_not}."
+        elif missing := len(data.spatial_tasks) - len(drawn):
+            text += f" {missing} task{'s' if missing != 1 else ''} could not be drawn (the table says –)."
+        names = {t["task_id"]: f"{t['name']} ({t['arm']})" for t in data.spatial_tasks}
+        out.append(Section("Spatial tasks", text, [("", spatial_tasks_table(data, drawn))], [],
+                           [(drawn[i], names[i]) for i in names if i in drawn]))
     h2h = [(f"{mode} mode: the row's total is smaller than the column's on w of n tasks both solved",
             head_to_head_table(data, mode)) for mode in data.modes]
     out.append(Section("Head to head", "A method's total on a task is the mean Σ|Δθ| over its successful runs "
@@ -573,6 +633,8 @@ tr:nth-child(even) td { background: #fafafa; }
 img { max-width: 100%; height: auto; display: block; margin: 0.8em 0; }
 figure { margin: 0; } .caption { font-weight: 600; margin-top: 1em; }
 details summary { cursor: pointer; color: #245; }
+div.gallery { display: flex; flex-wrap: wrap; gap: 0.6em; }
+div.gallery img { margin: 0.3em 0 0; } div.gallery figcaption { font-size: 12px; color: #444; max-width: 200px; }
 .swatch { display: inline-block; width: 0.8em; height: 0.8em; border-radius: 2px; margin-right: 0.3em; }
 """
 _FOLD = 30  # tables longer than this many rows are folded away (<details>)
@@ -618,6 +680,10 @@ def render_html(data: ReportData, secs: list[Section]) -> str:
         parts.append(f'<h2 id="{_slug(s.title)}">{html.escape(s.title)}</h2><p>{html.escape(s.text)}</p>')
         for name, alt in s.figures:
             parts.append(f'<figure><img src="{html.escape(name)}" alt="{html.escape(alt)}"></figure>')
+        if s.gallery:
+            parts.append('<div class="gallery">' + "".join(
+                f'<figure><img src="{html.escape(name)}" alt="{html.escape(caption)}"><figcaption>'
+                f'{html.escape(caption)}</figcaption></figure>' for name, caption in s.gallery) + "</div>")
         for caption, table in s.tables:
             if caption:
                 parts.append(f'<p class="caption">{html.escape(caption)}</p>')
@@ -648,7 +714,7 @@ def render_markdown(data: ReportData, secs: list[Section]) -> str:
     parts = ["# Benchmark report", "", markdown_text(_meta(data)), ""]
     for s in secs:
         parts += [f"## {s.title}", "", markdown_text(s.text), ""]
-        for name, alt in s.figures:
+        for name, alt in [*s.figures, *s.gallery]:
             parts += [f"![{markdown_text(alt).replace(']', '')}]({name})", ""]
         for caption, table in s.tables:
             if caption:
@@ -663,9 +729,9 @@ def write_report(data: ReportData, out: str | Path, progress: Callable[[str], No
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    from mjredund.report_figures import write_figures
+    from mjredund.report_figures import write_figures, write_thumbnails
 
-    secs = sections(data)
+    secs = sections(data, write_thumbnails(data, out, progress))
     write_figures(data, out, progress)
     page = out / "index.html"
     write_atomically(out / "report.md", lambda tmp: tmp.write_text(render_markdown(data, secs), encoding="utf-8"))

@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 from matplotlib.ticker import FuncFormatter, PercentFormatter
 
+from mjredund.errors import MjRedundError
 from mjredund.files import write_atomically
 from mjredund.report import (
     CAUSES,
@@ -79,6 +80,38 @@ def write_figures(data: ReportData, out: Path, progress: Callable[[str], None] =
     return paths
 
 
+
+
+def write_thumbnails(data: ReportData, out: Path,
+                     progress: Callable[[str], None] = lambda _: None) -> tuple[dict[str, str], str | None]:
+    """Each spatial task's thumbnail (:func:`mjredund.render.thumbnail`) as a PNG in ``out``, at the file
+    :func:`~mjredund.report.thumbnail_files` names; returns task_id -> file of those drawn, and the one line
+    that says why none was (no off-screen GL here), else None. A task whose model cannot be drawn is left
+    without one."""
+    if not data.spatial_tasks:
+        return {}, None
+    from PIL import Image
+
+    from mjredund import render
+    from mjredund.report import thumbnail_files
+    from mjredund.suites import arm_from_text
+
+    try:
+        render.check_gl()
+    except MjRedundError as exc:
+        return {}, str(exc).rstrip(".")
+    files, drawn = thumbnail_files(data), {}
+    progress(f"{len(files)} thumbnails of the spatial tasks")
+    (out / "thumbs").mkdir(exist_ok=True)
+    for t in data.spatial_tasks:
+        try:
+            image = render.thumbnail(arm_from_text(t["model"], t["name"]))
+        except MjRedundError:
+            continue
+        file = files[t["task_id"]]
+        write_atomically(out / file, lambda tmp, image=image: Image.fromarray(image).save(tmp, format="PNG"))
+        drawn[t["task_id"]] = file
+    return drawn, None
 
 
 def method_colours(methods: Sequence[str]) -> dict[str, str]:
