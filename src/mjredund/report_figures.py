@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -101,8 +102,8 @@ def write_thumbnails(data: ReportData, out: Path,
     except MjRedundError as exc:
         return {}, str(exc).rstrip(".")
     files, drawn = thumbnail_files(data), {}
-    progress(f"{len(files)} thumbnails of the spatial tasks")
     (out / "thumbs").mkdir(exist_ok=True)
+    start = time.perf_counter()
     for t in data.spatial_tasks:
         try:
             image = render.thumbnail(arm_from_text(t["model"], t["name"]))
@@ -111,6 +112,7 @@ def write_thumbnails(data: ReportData, out: Path,
         file = files[t["task_id"]]
         write_atomically(out / file, lambda tmp, image=image: Image.fromarray(image).save(tmp, format="PNG"))
         drawn[t["task_id"]] = file
+    progress(f"{len(drawn)} of {len(files)} thumbnails of the spatial tasks in {time.perf_counter() - start:.1f} s")
     return drawn, None
 
 
