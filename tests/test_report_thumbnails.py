@@ -15,7 +15,7 @@ from test_render import gl  # noqa: F401  (the fixture: skip without GL)
 from test_report import _browser_or_skip, _chromium
 from test_sweep_spatial import MODELS, PANDA_SHORT, PLANAR_SHORT
 
-from mjredund import arms, render, report_cli, sweep_cli
+from mjredund import arms, render, report, report_cli, sweep_cli
 from mjredund.errors import MjRedundError
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -118,3 +118,10 @@ def test_a_thumbnail_is_the_same_twice_and_only_of_a_spatial_arm(gl):  # noqa: F
     assert np.sum((rgb[..., 1] - rgb[..., 0] > 40) & (rgb[..., 1] - rgb[..., 2] > 20)) > 20
     with pytest.raises(MjRedundError, match="spatial arm"):
         render.thumbnail(arms.load_any(MODELS / "planar4r.xml"))
+
+
+def test_tasks_that_share_a_name_get_files_of_their_own():
+    tasks = [{"task_id": f"{i:x}" * 64, "name": name} for i, name in enumerate(["a-b", "a_b", "c"])]
+    data = report.ReportData("x", {}, [], [], [], [], {}, [], {}, [], {}, [], {}, [], spatial_tasks=tasks)
+    assert report.thumbnail_files(data) == {"0" * 64: "thumbs/a_b-000000000000.png",
+                                            "1" * 64: "thumbs/a_b-111111111111.png", "2" * 64: "thumbs/c.png"}
