@@ -519,14 +519,16 @@ def test_a_suite_that_takes_long_to_generate_says_so_early(monkeypatch, tmp_path
 def test_a_sweep_logging_to_a_file_prints_plain_lines_with_timeouts_apart(suite_file, tmp_path, monkeypatch,
                                                                            capsys, hooks):
     monkeypatch.setattr(sweep, "PROGRESS_EVERY", 0.0)  # a line for every case
-    argv = ["--tasks", str(suite_file), "--db", str(tmp_path / "x.sqlite"), "--methods", "gpm-rpf,test-slow",
+    # Cases that raise at once beside the slow ones: a real method's first case in a fresh worker may load or
+    # compile its kernels for longer than the 1 s timeout on a busy machine.
+    argv = ["--tasks", str(suite_file), "--db", str(tmp_path / "x.sqlite"), "--methods", "test-raise,test-slow",
             "--modes", "ccp", "--workers", "1", "--case-timeout", "1", "--plugin", "sweep_hooks"]
     assert sweep_cli.main(argv) == 0
     err = capsys.readouterr().err
     assert "\r" not in err  # no bar redrawn in a log
     progress = [line for line in err.splitlines() if line.startswith("sweep: ")]
     assert len(progress) == 4
-    assert re.fullmatch(r"sweep: 4/4 cases \(ok \d, failed \d, error 0, timeout 2\), \d+ s", progress[-1])
+    assert re.fullmatch(r"sweep: 4/4 cases \(ok 0, failed 0, error 2, timeout 2\), \d+ s", progress[-1])
 
 
 def test_the_sweep_bounds_are_in_docs_limits():
