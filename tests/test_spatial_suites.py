@@ -4,6 +4,7 @@ inward normal."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import subprocess
@@ -247,3 +248,38 @@ def test_a_sweep_reads_a_spatial_suite_as_tasks_of_its_arms(small, tmp_path):
     far = tmp_path / "far.toml"
     far.write_text('name = "far"\ncount = 1\npost_distance = 1.5\n')  # no arm key: the Panda, spatial still
     assert suites.is_spatial_suite(far)
+
+
+LOOKAHEAD = """
+name = "ahead"
+seed = 3
+count = 2
+home = "lookahead"
+
+[[family]]
+name = "iiwa"
+arm = "iiwa"
+post_distance = 0.71
+contour_height = 0.45
+steps = 20
+"""
+
+
+def test_lookahead_homes_follow_the_whole_contour_and_others_stop_where_the_ranges_end(tmp_path):
+    path = tmp_path / "ahead.toml"
+    path.write_text(LOOKAHEAD)
+    gen = ss.run(path)
+    assert [t.task_id for t in gen.tasks] == [t.task_id for t in ss.run(path).tasks]
+    arm = gen.tasks[0].arm()
+    refs = arm.contour.references()
+    solver = ss._solver("iiwa")
+    motion = solver.self_motion(refs[0, :3], refs[0, 3:].reshape(3, 3), ss.SAMPLES)
+    home = int(np.argmin(np.abs(motion.q - arm.home).max(axis=1)))
+    reached = ss.followed(solver, refs, motion, np.arange(len(motion.q)))
+    assert np.abs(motion.q[home] - arm.home).max() < 1e-9 and reached[home] == len(refs) - 1
+    # A contour cut short is followed as far as it goes: the count is where each path ends, not a score.
+    short = ss.followed(solver, refs[:8], motion, np.arange(len(motion.q)))
+    np.testing.assert_array_equal(short, np.minimum(reached, 7))
+    # A start off the set (every joint turned by 2 JUMP) finds no configuration of step 1 near it.
+    off = dataclasses.replace(motion, q=motion.q + 2 * ss.JUMP)
+    assert not ss.followed(solver, refs, off, np.arange(len(motion.q))).any()

@@ -22,9 +22,14 @@ formatting, so the same file gives the same models byte for byte.
 The home: every configuration of the self-motion set of reference 0 (selfmotion7's closed form, inside
 the joint ranges) is measured in both clearance modes; those with both modes' margin (as suites.py's:
 the least of each requirement's margin at its d0) of at least ``home_margin`` are the candidates, and the
-rule ``random`` draws one uniformly from the suite's stream, ``widest`` takes the clearest. A draw is
-thrown away, and redrawn, when the tool at some reference comes within ``home_margin`` of the table or a
-distractor, when no home is found, or when the written model does not load (the loader's reach check);
+rule ``random`` draws one uniformly from the suite's stream, ``widest`` takes the clearest, and
+``lookahead`` keeps the candidates that :func:`followed` carries through every reference of the contour
+inside the joint ranges (the nearest configuration of each next reference's self-motion set, within
+:data:`JUMP`) and draws one of those uniformly: the joint ranges, not clearance, end most generated
+contours, and a home drawn on clearance alone usually starts where the contour drives a joint out of
+range. A draw is thrown away, and redrawn, when the tool at some reference comes within ``home_margin`` of
+the table or a distractor, when no home is found (for ``lookahead``: none follows the whole contour), or
+when the written model does not load (the loader's reach check);
 a family that keeps fewer than one draw in ``suites._MAX_DRAWS_PER_TASK`` is refused. Lengths [m];
 angles in the suite file in degrees, in the models in [rad].
 """
@@ -70,11 +75,16 @@ from mjredund.suites import (
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
 ARMS = ("panda", "iiwa")  # models/<arm>.xml
-HOME_RULES = ("random", "widest")
+HOME_RULES = ("random", "widest", "lookahead")
 DISTRACTOR_KINDS = ("sphere", "box", "post")
 MAX_DISTRACTORS = 2  # "two at a time": besides the post and the table
 SAMPLES = 180  # parameter values (ψ or q7) of the self-motion set searched for a home, 2° apart
 _STILL = 1e-9  # [m] a guard whose distance varies less along the self-motion does not move with it
+# [rad] the largest joint change from one reference's configuration to the nearest of the next one's
+# that still counts as following it: neighbouring samples are ~0.03 rad apart and a 3°
+# step moves a joint ~0.1 rad, while the nearest sample of another piece of the set (the followed piece
+# left the joint ranges) is usually radians away.
+JUMP = 0.5
 
 # Keys of a family (also valid at the top level, as every family's defaults) and their defaults: the
 # Panda's flagship post and contour (models/panda.xml) but 0.55 m straight ahead, where the tool can
@@ -441,23 +451,52 @@ def _spare(arm: SpatialArm, q: np.ndarray) -> np.ndarray:
     return _margins(_guard_distances(arm, q))
 
 
-def choose_home(arm: SpatialArm, d: dict[str, Any], rng: np.random.Generator) -> np.ndarray | None:
-    """The home (module docstring's rule) on the self-motion set of reference 0, or None. ``widest`` ranks
-    by the guards the self-motion moves: the hand's distances are the same all along it (the tool's pose
-    fixes them) and would tie every configuration."""
-    ref = arm.contour.references()[0]
-    motion = _solver(d["arm"]).self_motion(ref[:3], ref[3:].reshape(3, 3), SAMPLES)
+def choose_home(arm: SpatialArm, d: dict[str, Any], rng: np.random.Generator) -> tuple[np.ndarray | None, str | None]:
+    """(The home, None) by the module docstring's rule on the self-motion set of reference 0, or (None, why
+    there is none). ``widest`` ranks by the guards the self-motion moves: the hand's distances are the same
+    all along it (the tool's pose fixes them) and would tie every configuration."""
+    refs = arm.contour.references()
+    solver = _solver(d["arm"])
+    motion = solver.self_motion(refs[0, :3], refs[0, 3:].reshape(3, 3), SAMPLES)
     if not len(motion.q):
-        return None
+        return None, "no clear home"
     dist = _guard_distances(arm, motion.q)
-    spare = _margins(dist)
-    clear = np.flatnonzero(spare >= d["home_margin"])
+    clear = np.flatnonzero(_margins(dist) >= d["home_margin"])
     if not len(clear):
-        return None
-    if d["home"] == "random":
-        return motion.q[int(clear[int(rng.integers(len(clear)))])]
+        return None, "no clear home"
+    if d["home"] == "lookahead":
+        clear = clear[followed(solver, refs, motion, clear) == len(refs) - 1]
+        if not len(clear):
+            return None, "no home through the contour"
+    if d["home"] in ("random", "lookahead"):
+        return motion.q[int(clear[int(rng.integers(len(clear)))])], None
     moving = {noun: np.ptp(v, axis=0) > _STILL for noun, v in dist.items()}
-    return motion.q[int(clear[int(np.argmax(_margins(dist, moving)[clear]))])]
+    return motion.q[int(clear[int(np.argmax(_margins(dist, moving)[clear]))])], None
+
+
+def followed(solver, refs: np.ndarray, motion: s7.SelfMotion, start: np.ndarray) -> np.ndarray:
+    """How many steps of the contour each configuration ``motion.q[start]`` (of reference 0's set) follows
+    inside the joint ranges, ``(len(start),)``: at each step the nearest configuration (largest joint
+    change) of the next reference's set, on any branch (the Panda's shoulder and wrist signs flip along
+    ordinary motions, where its branches meet), while that change is at most :data:`JUMP`.
+    Clearance is not asked: the joint ranges are what ends most generated contours."""
+    q = motion.q[start]
+    reached = np.zeros(len(start), dtype=int)
+    alive = np.ones(len(start), dtype=bool)
+    for k in range(1, len(refs)):
+        there = solver.self_motion(refs[k, :3], refs[k, 3:].reshape(3, 3), SAMPLES).q
+        rows = np.flatnonzero(alive)
+        if not len(there):
+            break
+        change = np.abs(q[rows, None, :] - there[None, :, :]).max(axis=2)
+        nearest = change.argmin(axis=1)
+        ok = change[np.arange(len(rows)), nearest] <= JUMP
+        q[rows[ok]] = there[nearest[ok]]
+        alive[rows[~ok]] = False
+        reached[alive] = k
+        if not alive.any():
+            break
+    return reached
 
 
 def home_violation(arm: SpatialArm, home: np.ndarray) -> str | None:
@@ -487,9 +526,9 @@ def _candidate(name: str, d: dict[str, Any], rng: np.random.Generator) -> tuple[
                       check_home=False) if extra else draft
     if _tool_blocked(arm, refs, d["home_margin"]):
         return None, "tool blocked by the table or a distractor"
-    home = choose_home(arm, d, rng)
+    home, why = choose_home(arm, d, rng)
     if home is None:
-        return None, "no clear home"
+        return None, why
     text = mjcf(name, d, home, post, extra)
     try:
         final = spatial_arm(mujoco.MjModel.from_xml_string(text), name)
