@@ -40,8 +40,8 @@ mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL an
 import numpy as np  # noqa: E402
 
 from mjredund import arms, simulate  # noqa: E402
-from mjredund.cli_support import check_output_file, one_line, run_main  # noqa: E402
 from mjredund.clearance import pose_form  # noqa: E402
+from mjredund.cli_support import check_output_file, one_line, run_main  # noqa: E402
 from mjredund.errors import MjRedundError, ParameterError  # noqa: E402
 from mjredund.files import write_json  # noqa: E402
 from mjredund.model import DEFAULT_MODEL, Arm  # noqa: E402

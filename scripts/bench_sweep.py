@@ -73,7 +73,8 @@ def main(argv=None) -> int:
     parser.add_argument("--no-dask", action="store_true", help="skip the Dask cluster")
     parser.add_argument("--repeat", type=int, default=3, help="runs per backend; the fastest counts (default: 3)")
     parser.add_argument("--tasks", metavar="T", help="sweep these tasks instead (as sweep.py's --tasks)")
-    parser.add_argument("--methods", default="gpm-rpf,ga", metavar="LIST", help="comma-separated (default: %(default)s)")
+    parser.add_argument("--methods", default="gpm-rpf,ga", metavar="LIST",
+                        help="comma-separated (default: %(default)s)")
     args = parser.parse_args(argv)
     methods = [get_method(m).name for m in args.methods.split(",")]  # an unknown name: one line, exit 2
 

@@ -69,9 +69,9 @@ from mjredund.suites import (
     _f,
     _integer,
     _name,
-    _number,
     write_models,
 )
+from mjredund.suites import _family as suites_family
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
 ARMS = ("panda", "iiwa")  # models/<arm>.xml
@@ -206,18 +206,7 @@ def read_suite(path: str | Path) -> Suite:
 
 
 def _family(index: int, table: dict[str, Any], where: str) -> dict[str, Any]:
-    fam = {"name": _name(table.pop("name", f"family{index + 1}"), f"family {index + 1}'s 'name'", where),
-           "weight": table.pop("weight", 1.0)}
-    here = f"{where}: family '{fam['name']}'"
-    unknown = set(table) - set(FAMILY_KEYS)
-    if unknown:
-        raise MjRedundError(f"{here}: unknown key '{sorted(unknown)[0]}'; valid: name, weight, "
-                            f"{', '.join(FAMILY_KEYS)}")
-    if _number(fam["weight"], "weight", here) <= 0:
-        raise MjRedundError(f"{here}: 'weight' must be > 0, it is {fam['weight']!r}")
-    for key, default in FAMILY_KEYS.items():
-        fam[key] = _distribution(table.get(key, default), key, here)
-    return fam
+    return suites_family(index, table, where, FAMILY_KEYS, _distribution)
 
 
 def _distribution(spec, key: str, where: str) -> tuple:

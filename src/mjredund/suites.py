@@ -225,18 +225,24 @@ _RANGES = {
 }
 
 
-def _family(index: int, table: dict[str, Any], where: str) -> dict[str, Any]:
+def _family(index: int, table: dict[str, Any], where: str, keys: dict[str, Any] | None = None,
+            distribution: Callable[[Any, str, str], tuple] | None = None) -> dict[str, Any]:
+    """Family ``index`` of a suite file: its name, weight and each of ``keys`` (default FAMILY_KEYS, with
+    their defaults) read by ``distribution`` (default :func:`_distribution`); the spatial generator passes
+    its own keys and reader."""
+    keys = FAMILY_KEYS if keys is None else keys
+    distribution = _distribution if distribution is None else distribution
     fam = {"name": _name(table.pop("name", f"family{index + 1}"), f"family {index + 1}'s 'name'", where),
            "weight": table.pop("weight", 1.0)}
     here = f"{where}: family '{fam['name']}'"
-    unknown = set(table) - set(FAMILY_KEYS)
+    unknown = set(table) - set(keys)
     if unknown:
         raise MjRedundError(f"{here}: unknown key '{sorted(unknown)[0]}'; valid: name, weight, "
-                            f"{', '.join(FAMILY_KEYS)}")
+                            f"{', '.join(keys)}")
     if _number(fam["weight"], "weight", here) <= 0:
         raise MjRedundError(f"{here}: 'weight' must be > 0, it is {fam['weight']!r}")
-    for key, default in FAMILY_KEYS.items():
-        fam[key] = _distribution(table.get(key, default), key, here)
+    for key, default in keys.items():
+        fam[key] = distribution(table.get(key, default), key, here)
     return fam
 
 
