@@ -125,6 +125,27 @@ def test_a_broken_requirement_exits_1_naming_the_step(capsys, tmp_path):
     assert len(rec["sim"]["qpos"]) == len(rec["joint_references"]) and rec["sim"]["contacts"] == 0
 
 
+@pytest.mark.parametrize("tool", ["report", "sweep"])
+def test_a_mujoco_gl_that_mujoco_refuses_is_one_line_for_every_tool(tmp_path, tool):
+    """MuJoCo refuses an unknown backend when it is imported; a tool that imports it only later (the
+    report, for its thumbnails) still says so as bad input, before it writes anything."""
+    from report_db import make_db
+
+    db = tmp_path / "db" / "runs.sqlite"
+    db.parent.mkdir()
+    make_db(db)
+    before = sorted(p.name for p in db.parent.iterdir())
+    env = {**os.environ, "MUJOCO_GL": "bogus"}
+    args = ([str(db), "--out", str(tmp_path / "r")] if tool == "report" else
+            ["--tasks", str(ROOT / "suites" / "paper.toml"), "--db", str(tmp_path / "x.sqlite")])
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / f"{tool}.py"), *args], capture_output=True,
+                          text=True, env=env, timeout=300)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith(f"{tool}.py: error: MuJoCo cannot start with MUJOCO_GL=bogus (")
+    assert proc.stderr.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["db"] and sorted(p.name for p in db.parent.iterdir()) == before
+
+
 @pytest.mark.parametrize("backend", ["glfw", "osmesa"])
 def test_no_usable_gl_backend_is_one_line_naming_mujoco_gl(tmp_path, backend):
     # glfw needs a display and osmesa a library that these machines lack: neither may give a traceback.

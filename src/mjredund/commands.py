@@ -36,6 +36,9 @@ def run_tool(name: str, argv: list[str] | None = None, prog: str | None = None) 
     setup_process()  # before the tool's imports load MuJoCo and numba
     try:
         module = importlib.import_module(TOOLS[name])
+        # Every tool uses MuJoCo, some only later (the report's thumbnails): a backend it cannot load is
+        # bad input, said here and not as an internal error halfway through.
+        importlib.import_module("mujoco")
     except KeyboardInterrupt:  # Ctrl-C while numpy, numba and MuJoCo load: still one line
         print(f"{prog}: interrupted", file=sys.stderr)
         return 130
