@@ -1,7 +1,7 @@
 """The README's studies, each run through the sweep engine into its own results database and read back
 with SQL and the report's aggregates (mjredund.report), then written into README.md between its markers.
 
-    python scripts/studies.py {ga-seeds,sensitivity,standard,all} [--workers N] [--results DIR] [--fresh]
+    python scripts/studies.py {ga-seeds,sensitivity,standard,spatial,all} [--workers N] [--results DIR] [--fresh]
 
 ga-seeds     the GA over seeds 0 … N−1 on the paper's task in both clearance modes: mean, standard
              deviation, min and max of the total joint displacement of the successful runs and the
@@ -17,6 +17,12 @@ sensitivity  one parameter at a time on the paper's task: ψ_max under the paper
 standard     suites/standard.toml, every method in both modes, GA seeds 0-2; its report is written to
              results/standard-report/, its screenshot to docs/report-standard.png and its gap figure to
              docs/standard-gap.png (results/standard.sqlite).
+spatial      suites/spatial.toml (the seven-joint arms): every method tuned on the first TUNING_TASKS tasks
+             of the training split (mjredund.tuning), then at its defaults and tuned on the held-out split,
+             GA seeds 0-2: success with Wilson intervals, the gap to the certified optimum, failures by
+             kind, step times against mink's and pink's, beside the standard suite's 4-joint results when
+             results/standard.sqlite exists (results/spatial.sqlite, its report in results/spatial-report/).
+             It says how many cases and about how long before it starts.
 
 Every figure is the result record's (MuJoCo recomputes it from the references; no solver grades itself).
 A database that holds runs of another plan is refused (--fresh starts it anew); the same command resumes
@@ -40,6 +46,8 @@ import mjredund
 
 mjredund.setup_process()  # before MuJoCo and numba load: they read MUJOCO_GL and NUMBA_CACHE_DIR then
 
+import numpy as np  # noqa: E402
+
 from mjredund import report, resultsdb, suites, sweep  # noqa: E402
 from mjredund.cli_support import OneLineParser, check_output_dir, check_output_file, run_main  # noqa: E402
 from mjredund.cli_support import progress as say  # noqa: E402
@@ -55,7 +63,15 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 DOCS = ROOT / "docs"
 STANDARD_SUITE = ROOT / "suites" / "standard.toml"
-STUDIES = ("ga-seeds", "sensitivity", "standard")
+STUDIES = ("ga-seeds", "sensitivity", "standard", "spatial")
+SPATIAL_SUITE = ROOT / "suites" / "spatial.toml"
+# The spatial study tunes on the first this many tasks of the training split: each is swept over every
+# method's whole search space (about a hundred configurations), the cost that bounds the study.
+TUNING_TASKS = 20
+# Wall time of one case on one worker [s] on these machines (bench_sweep.py --tasks suites/arms.toml, the
+# optimum from bench_optimal.py), to say how long the spatial study will take before it starts.
+CASE_SECONDS = {"ga": 0.6, "pink": 0.8, "optimal": 3.0}
+CASE_SECONDS_OTHER = 0.35
 
 # The sensitivity grid: one parameter at a time, the others at their defaults (the paper's values).
 SENSITIVITY = {
@@ -491,6 +507,132 @@ def standard_block(out: dict[str, Any], suite: Path) -> str:
             "![the standard suite's report](docs/report-standard.png)")
 
 
+# --------------------------------------------------------------------------------------------- spatial
+
+def spatial_methods() -> list[str]:
+    """Every method but the one that scores the others (the optimum runs once per task, for its feasibility)."""
+    return [m for m, entry in METHODS.items() if not entry.scores_others]
+
+
+def spatial_plan(tasks: Sequence, methods: Sequence[str], seeds: Sequence[int], tuning_tasks: int = TUNING_TASKS
+                 ) -> dict[str, Any]:
+    """What the spatial study will sweep: the tasks it tunes on and holds out, the cases of each part and
+    the seconds they take on one worker (CASE_SECONDS)."""
+    from mjredund import tuning
+
+    train = [t for t in tasks if t.split == "train"][:tuning_tasks]
+    test = [t for t in tasks if t.split == "test"]
+    per_task = {m: len(CLEARANCE_MODES) * (len(seeds) if get_method(m).stochastic else 1) for m in methods}
+    tune_cases = {m: per_task[m] * len(tuning.configurations(m)) * len(train) for m in methods}
+    held_cases = {m: 2 * per_task[m] * len(test) for m in methods}  # defaults and tuned (the same if they tie)
+    optimum = len(CLEARANCE_MODES) * (len(train) + len(test))
+    seconds = (sum((tune_cases[m] + held_cases[m]) * CASE_SECONDS.get(m, CASE_SECONDS_OTHER) for m in methods)
+               + optimum * CASE_SECONDS["optimal"])
+    return {"train": train, "test": test, "cases": sum(tune_cases.values()) + sum(held_cases.values()) + optimum,
+            "seconds": seconds}
+
+
+_KINDS_SQL = """
+SELECT r.method, r.mode, r.failure_kind, count(*) FROM runs r JOIN tasks t ON t.task_id = r.task_id
+WHERE t.split = 'test' AND r.params = '{}' AND r.status != 'ok' GROUP BY r.method, r.mode, r.failure_kind
+"""
+_STEP_SQL = """
+SELECT r.method, r.step_time_median FROM runs r JOIN tasks t ON t.task_id = r.task_id
+WHERE t.split = 'test' AND r.params = '{}' AND r.step_time_median IS NOT NULL
+"""
+
+
+def spatial(db: Path, suite: Path, seeds: Sequence[int], workers: int, fresh: bool, report_dir: Path,
+            progress: Progress, *, tuning_tasks: int = TUNING_TASKS, methods: Sequence[str] | None = None
+            ) -> dict[str, Any]:
+    """The spatial study (module docstring): tune, hold out, report, and the figures of its README block."""
+    from mjredund import tuning
+
+    methods = spatial_methods() if methods is None else list(methods)
+    t0 = time.perf_counter()
+    tasks, _ = suites.load_tasks(suite)
+    plan = spatial_plan(tasks, methods, seeds, tuning_tasks)
+    minutes = plan["seconds"] / max(1, workers) / 60
+    progress(f"spatial: {len(tasks)} tasks, tuning on {len(plan['train'])} and holding out {len(plan['test'])}: "
+             f"about {plan['cases']} cases, about {minutes:.0f} min on {max(1, workers)} worker(s)")
+    if fresh:
+        for suffix in ("", "-wal", "-shm"):
+            Path(f"{db}{suffix}").unlink(missing_ok=True)
+    pool = sweep.InlinePool() if workers == 0 else sweep.LocalPool(workers, case_timeout=CASE_TIMEOUT)
+    try:
+        best = tuning.tune(db, plan["train"], methods, seeds=seeds, pool=pool, progress=True)
+        tuning.held_out(db, plan["test"], best, seeds=seeds, pool=pool, progress=True)
+    finally:
+        pool.close()
+    wall = time.perf_counter() - t0
+    data = collect(db)
+    report.write_report(data, report_dir, lambda t: progress(f"report: {t}"))
+    kinds: dict[tuple[str, str], dict[str, int]] = {}
+    for method, mode, kind, n in _query(db, _KINDS_SQL):
+        kinds.setdefault((method, mode), {})[kind] = n
+    steps: dict[str, list[float]] = {}
+    for method, t in _query(db, _STEP_SQL):
+        steps.setdefault(method, []).append(t)
+    median = {m: float(np.median(v)) for m, v in steps.items()}
+    rows = []
+    for r in data.heldout:
+        d, t = r["defaults"], r["tuned"]
+        rows.append([r["method"], r["mode"], _held(d), _f(d["median"]), _f(d["p95"]), _held(t), _f(t["median"]),
+                     _f(t["p95"]), r["config"],
+                     ", ".join(f"{k} {n}" for k, n in sorted(kinds.get((r["method"], r["mode"]), {}).items())) or "–"])
+    ratios = [[m, _f(median[m] * 1e3, ".3f"), *(_f(median[p] / median[m], ".1f") if p in median else "–"
+                                                 for p in ("mink", "pink"))]
+              for m in report.ordered(sorted(median), report.METHOD_ORDER)]
+    planar = _planar_beside(ROOT / "results" / "standard.sqlite")
+    return {"rows": rows, "ratios": ratios, "planar": planar, "wall": wall, "plan": plan, "tasks": len(tasks),
+            "workers": workers, "seeds": list(seeds)}
+
+
+def _held(f: dict[str, Any]) -> str:
+    return "–" if not f["runs"] else f"{f['ok']}/{f['runs']} ({_pct_interval(f)})"
+
+
+def _pct_interval(f: dict[str, Any]) -> str:
+    return f"{100 * f['rate']:.0f} %, {100 * f['lo']:.0f}–{100 * f['hi']:.0f}"
+
+
+def _planar_beside(db: Path) -> list[list]:
+    """Success per method and mode on the standard suite's 4-joint tasks, from its study's database (none
+    when it has not been run)."""
+    if not db.exists():
+        return []
+    return [[m, mode, f"{ok}/{n}"] for m, mode, n, ok in _query(
+        db, "SELECT r.method, r.mode, count(*), SUM(r.status = 'ok') FROM runs r JOIN tasks t ON t.task_id = "
+            "r.task_id WHERE t.n_joints = 4 GROUP BY r.method, r.mode ORDER BY r.method, r.mode")]
+
+
+SPATIAL_HEADERS = ["method", "mode", "succeeded, defaults (%, 95 % Wilson)", "median gap", "p95 gap",
+                   "succeeded, tuned", "median gap", "p95 gap", "tuned configuration", "failures at defaults"]
+
+
+def spatial_block(out: dict[str, Any], suite: Path) -> str:
+    minutes, seconds = divmod(round(out["wall"]), 60)
+    try:
+        shown = suite.resolve().relative_to(ROOT)
+    except ValueError:
+        shown = suite
+    plan = out["plan"]
+    text = ("### 4. The seven-joint arms: defaults and tuned, on held-out tasks\n\n"
+            f"`python scripts/studies.py spatial --workers {out['workers']}` generates `{shown}` ({out['tasks']} "
+            f"tasks on the Panda and the iiwa), tunes every method on {len(plan['train'])} tasks of the training "
+            f"split and sweeps it at its defaults and tuned on the {len(plan['test'])} held-out ones, GA seeds "
+            f"{out['seeds'][0]}–{out['seeds'][-1]}, into `results/spatial.sqlite` ({plan['cases']} cases planned; "
+            f"it took {minutes} min {seconds:02d} s). The gap is Σ|Δθ| over the task's certified optimum in that "
+            "mode, on the successful runs.\n\n" + markdown_table(SPATIAL_HEADERS, out["rows"])
+            + "\n\nStep time at the defaults on the held-out tasks (median of the runs' medians), and how many "
+              "times faster than mink's and pink's:\n\n"
+            + markdown_table(["method", "step ms", "× mink", "× pink"], out["ratios"]))
+    if out["planar"]:
+        text += ("\n\nThe same methods on the standard suite's 4-joint planar tasks (study 3), succeeded:\n\n"
+                 + markdown_table(["method", "mode", "succeeded"], out["planar"]))
+    return text
+
+
 def screenshot(page: Path, png: Path, size: tuple[int, int] = SCREENSHOT,
                max_bytes: int = SCREENSHOT_MAX_BYTES) -> None:
     """The top ``size`` [px] of ``page`` in headless Chromium as a PNG, palette-reduced if above ``max_bytes``."""
@@ -523,11 +665,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("study", choices=[*STUDIES, "all"])
     p.add_argument("--seeds", type=int, default=100, help="ga-seeds: seeds 0 … N−1 (default: %(default)s)")
     p.add_argument("--standard-seeds", default="0-2", metavar="S",
-                   help="standard: the GA's seeds, e.g. 0-2 (default: %(default)s)")
+                   help="standard, spatial: the GA's seeds, e.g. 0-2 (default: %(default)s)")
     p.add_argument("--workers", type=int, default=sweep.default_workers(),
                    help="local worker processes; 0: in this process (default: every core, %(default)s)")
     p.add_argument("--model", default=str(DEFAULT_MODEL), help="ga-seeds, sensitivity: the task (default: the paper's)")
     p.add_argument("--suite", default=str(STANDARD_SUITE), help="standard: the suite (default: suites/standard.toml)")
+    p.add_argument("--spatial-suite", default=str(SPATIAL_SUITE),
+                   help="spatial: the suite (default: suites/spatial.toml)")
     p.add_argument("--results", default=str(ROOT / "results"), metavar="DIR",
                    help="folder of the databases and the standard report (default: results/)")
     p.add_argument("--fresh", action="store_true", help="delete the study's database first and run every case")
@@ -567,6 +711,7 @@ def _run(args: argparse.Namespace) -> int:
     suite = Path(args.suite)
     if "standard" in chosen:
         suites.read_suite(suite)  # a bad suite is refused before any work
+    spatial_suite = Path(args.spatial_suite)
 
     def write(name: str, body: str) -> None:
         if not args.no_readme:
@@ -589,6 +734,11 @@ def _run(args: argparse.Namespace) -> int:
                 sensitivity_figure(out, DOCS / figure, arm)
                 print(f"wrote {DOCS / figure}")
             write(block.removeprefix("study-"), sensitivity_block(out, arm, _relative(args.model)))
+        elif study == "spatial":
+            out = spatial(results / "spatial.sqlite", spatial_suite, standard_seeds, args.workers, args.fresh,
+                          results / "spatial-report", progress)
+            print(text_table(SPATIAL_HEADERS, out["rows"]))
+            write(study, spatial_block(out, spatial_suite))
         else:
             out = standard(results / "standard.sqlite", suite, standard_seeds, args.workers, args.fresh,
                            results / "standard-report", progress)

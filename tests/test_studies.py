@@ -207,3 +207,52 @@ def _spatial_total(model, mode, method, overrides):
 
     rec, _ = run_method(problem_for(load_any(model), mode), method, make_params(method, overrides), 0)
     return rec["total_joint_displacement"] if rec["success"] else None
+
+
+# --- the spatial study --------------------------------------------------------------------------------
+
+TINY_SPATIAL = """
+name = "tiny-spatial"
+seed = 11
+count = 4
+arm = "iiwa"
+post_distance = 0.71
+contour_height = 0.45
+steps = 4
+[[family]]
+name = "turned"
+post_bearing_deg = {uniform = [-20, 20]}
+"""
+
+
+def test_spatial_study_tunes_on_training_tasks_and_scores_defaults_and_tuned_on_held_out_ones(tmp_path):
+    suite = tmp_path / "tiny.toml"
+    suite.write_text(TINY_SPATIAL)
+    tasks, _ = suites.load_tasks(suite)
+    plan = studies.spatial_plan(tasks, ["gpm-rpf"], [0], tuning_tasks=1)
+    assert len(plan["train"]) == 1 and plan["test"] and all(t.split == "test" for t in plan["test"])
+    lines = []
+    out = studies.spatial(tmp_path / "s.sqlite", suite, [0], 0, True, tmp_path / "report", lines.append,
+                          tuning_tasks=1, methods=["gpm-rpf"])
+    assert lines[0].startswith(f"spatial: 4 tasks, tuning on 1 and holding out {len(plan['test'])}: about "
+                               f"{plan['cases']} cases, about ")
+    con = sqlite3.connect(tmp_path / "s.sqlite")
+    try:
+        split = dict(con.execute("SELECT task_id, split FROM tasks"))
+        tuned_on = {k for (k,) in con.execute("SELECT DISTINCT task_id FROM runs WHERE params != '{}'")}
+        held = con.execute("SELECT r.mode, count(*), SUM(r.status = 'ok') FROM runs r JOIN tasks t ON "
+                           "t.task_id = r.task_id WHERE t.split = 'test' AND r.method = 'gpm-rpf' AND "
+                           "r.params = '{}' GROUP BY r.mode").fetchall()
+    finally:
+        con.close()
+    # The search ran on the training task only (the held-out ones see the tuned point alone, if it is not the
+    # defaults), and the table's defaults column counts the held-out runs at the defaults.
+    train_id = plan["train"][0].task_id
+    assert split[train_id] == "train"
+    assert all(split[k] == "test" for k in tuned_on - {train_id})
+    rows = {r[1]: r for r in out["rows"]}
+    for mode, n, ok in held:
+        assert rows[mode][2].startswith(f"{ok}/{n} (")
+    assert (tmp_path / "report" / "index.html").exists()
+    block = studies.spatial_block(out, suite)
+    assert block.startswith("### 4. The seven-joint arms") and "| gpm-rpf | ccp |" in block
