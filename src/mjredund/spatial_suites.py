@@ -39,7 +39,6 @@ from __future__ import annotations
 import math
 import re
 import time
-import tomllib
 from collections import Counter
 from dataclasses import dataclass, field
 from functools import cache
@@ -50,12 +49,10 @@ import mujoco
 import numpy as np
 
 from mjredund import core_kernels as ck
-from mjredund import obstacles
+from mjredund import obstacles, suites
 from mjredund import selfmotion7 as s7
-from mjredund.cli_support import one_line
 from mjredund.core import core_of
 from mjredund.errors import MjRedundError, ModelError
-from mjredund.files import read_text
 from mjredund.model import MAX_CONTOUR_STEPS
 from mjredund.requirements import REQUIREMENTS
 from mjredund.spatial_task import SpatialArm, SpatialProblem, spatial_arm, tilted_frame
@@ -69,6 +66,7 @@ from mjredund.suites import (
     _f,
     _integer,
     _name,
+    read_toml,
     write_models,
 )
 from mjredund.suites import _family as suites_family
@@ -166,18 +164,12 @@ class Suite:
 
 
 @dataclass
-class Generation:
-    """The tasks of a suite, how many candidates were drawn and thrown away (by reason), and the time."""
+class Generation(suites.Generation):
+    """The tasks of a suite (:class:`SpatialTask` here), how many candidates were drawn and thrown away
+    (by reason), per family, and the time."""
 
-    tasks: list[SpatialTask]
-    draws: int = 0
-    rejected: Counter = field(default_factory=Counter)
     family_draws: Counter = field(default_factory=Counter)  # family name -> its draws, kept or not
     seconds: float = 0.0
-
-    @property
-    def rejected_fraction(self) -> float:
-        return sum(self.rejected.values()) / self.draws if self.draws else 0.0
 
 
 # ---------------------------------------------------------------------------------------------- parsing
@@ -185,11 +177,7 @@ class Generation:
 def read_suite(path: str | Path) -> Suite:
     """Parse and validate a suite file; MjRedundError (one line) naming the file and the key otherwise."""
     path = Path(path)
-    text = read_text(path, "suite file")
-    try:
-        doc = tomllib.loads(text)
-    except ValueError as exc:
-        raise MjRedundError(f"{path}: not valid TOML: {one_line(exc)}") from None
+    doc = read_toml(path)
     where = str(path)
     unknown = set(doc) - SUITE_KEYS - set(FAMILY_KEYS)
     if unknown:

@@ -139,14 +139,19 @@ class Generation:
 
 # ---------------------------------------------------------------------------------------------- parsing
 
+def read_toml(path: Path) -> dict[str, Any]:
+    """A suite file's TOML document; MjRedundError (one line) for a file that cannot be read or parsed."""
+    text = read_text(path, "suite file")
+    try:
+        return tomllib.loads(text)
+    except ValueError as exc:  # TOMLDecodeError, or an integer tomllib cannot convert
+        raise MjRedundError(f"{path}: not valid TOML: {one_line(exc)}") from None
+
+
 def read_suite(path: str | Path) -> Suite:
     """Parse and validate a suite file; MjRedundError naming the file and the key otherwise."""
     path = Path(path)
-    text = read_text(path, "suite file")
-    try:
-        doc = tomllib.loads(text)
-    except ValueError as exc:  # TOMLDecodeError, or an integer tomllib cannot convert
-        raise MjRedundError(f"{path}: not valid TOML: {one_line(exc)}") from None
+    doc = read_toml(path)
     where = str(path)
     unknown = set(doc) - SUITE_KEYS - set(FAMILY_KEYS)
     if unknown:
@@ -586,8 +591,8 @@ def is_spatial_suite(path: str | Path) -> bool:
     from mjredund import spatial_suites  # it builds on this module
 
     try:
-        doc = tomllib.loads(read_text(Path(path), "suite file"))
-    except ValueError:
+        doc = read_toml(Path(path))
+    except MjRedundError:
         return False
     families = doc.get("family", [])
     keys = set(doc).union(*(f for f in families if isinstance(f, dict))) if isinstance(families, list) else set(doc)
