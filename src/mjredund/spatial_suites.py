@@ -66,6 +66,7 @@ from mjredund.suites import (
     _f,
     _integer,
     _name,
+    read_spec,
     read_toml,
     write_models,
 )
@@ -217,15 +218,9 @@ def _distribution(spec, key: str, where: str) -> tuple:
             raise MjRedundError(f"{where}: 'step_deg' must not be 0")
         return v if whole else float(v)
 
-    if not isinstance(spec, dict):
-        return ("fixed", check(spec))
-    if len(spec) != 1 or next(iter(spec)) not in ("uniform", "choice"):
-        raise MjRedundError(f"{where}: '{key}' must be a value, {{uniform = [low, high]}} or "
-                            f"{{choice = [v1, v2, …]}}, it is {spec!r}")
-    kind, values = next(iter(spec.items()))
-    if not isinstance(values, list) or not values:
-        raise MjRedundError(f"{where}: '{key}': {kind} takes a non-empty list")
-    values = [check(v) for v in values]
+    kind, values = read_spec(spec, key, where, check, "a value")
+    if kind == "fixed":
+        return ("fixed", *values)
     if kind == "uniform":
         if names or key in _WHOLE or len(values) != 2 or values[0] > values[1]:
             raise MjRedundError(f"{where}: '{key}': uniform takes [low, high] with low ≤ high"

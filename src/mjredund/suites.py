@@ -251,6 +251,21 @@ def _family(index: int, table: dict[str, Any], where: str, keys: dict[str, Any] 
     return fam
 
 
+def read_spec(spec, key: str, where: str, check: Callable[[Any], Any], what: str) -> tuple[str, list]:
+    """A suite key's ``spec`` as (kind, values checked by ``check``): "fixed" (one value, ``what``),
+    "uniform" or "choice"; MjRedundError (one line) for any other form. Each generator then checks what a
+    uniform may take."""
+    if not isinstance(spec, dict):
+        return "fixed", [check(spec)]
+    if len(spec) != 1 or next(iter(spec)) not in ("uniform", "choice"):
+        raise MjRedundError(f"{where}: '{key}' must be {what}, {{uniform = [low, high]}} or "
+                            f"{{choice = [v1, v2, …]}}, it is {spec!r}")
+    kind, values = next(iter(spec.items()))
+    if not isinstance(values, list) or not values:
+        raise MjRedundError(f"{where}: '{key}': {kind} takes a non-empty list")
+    return kind, [check(v) for v in values]
+
+
 def _distribution(spec, key: str, where: str) -> tuple:
     """``("fixed", v)``, ``("uniform", lo, hi)`` or ``("choice", v1, …)``, every value in range."""
     if key == "home":
@@ -271,15 +286,9 @@ def _distribution(spec, key: str, where: str) -> tuple:
             raise MjRedundError(f"{where}: '{key}' must be {kind} in [{low:g}, {high:g}], it is {v!r}")
         return v if integral else float(v)
 
-    if not isinstance(spec, dict):
-        return ("fixed", check(spec))
-    if len(spec) != 1 or next(iter(spec)) not in ("uniform", "choice"):
-        raise MjRedundError(f"{where}: '{key}' must be a number, {{uniform = [low, high]}} or "
-                            f"{{choice = [v1, v2, …]}}, it is {spec!r}")
-    kind, values = next(iter(spec.items()))
-    if not isinstance(values, list) or not values:
-        raise MjRedundError(f"{where}: '{key}': {kind} takes a non-empty list")
-    values = [check(v) for v in values]
+    kind, values = read_spec(spec, key, where, check, "a number")
+    if kind == "fixed":
+        return ("fixed", *values)
     if kind == "uniform":
         if integral or key == "home" or len(values) != 2 or values[0] > values[1]:
             raise MjRedundError(f"{where}: '{key}': uniform takes [low, high] with low ≤ high"
