@@ -70,6 +70,19 @@ def test_the_compiled_closed_forms_are_selfmotion7s(arm):
     assert np.abs(np.mod(q[both] - expected[both] + np.pi, 2 * np.pi) - np.pi).max() < 1e-9
 
 
+def test_the_sampled_sets_are_selfmotion7s(arm):
+    solver = s7.solver_for(arm.model, "ee")
+    refs = SpatialProblem(arm).pose_references[[3, 17]]
+    q, ok = optimal7.sampled_sets(solver, refs[:, :3], refs[:, 3:].reshape(-1, 3, 3), solver.grid(90))
+    assert q.shape == (2, 90, 8, 7) and ok.any()
+    for k, ref in enumerate(refs):
+        motion = solver.self_motion(ref[:3], ref[3:].reshape(3, 3), 90)
+        for b in range(8):
+            got, (want, _) = q[k][:, b][ok[k][:, b]], motion.on_branch(b)
+            assert got.shape == want.shape
+            assert np.abs(np.mod(got - want + np.pi, 2 * np.pi) - np.pi).max(initial=0.0) < 1e-9
+
+
 def test_the_path_meets_every_pose_the_step_rule_and_the_contract(plans):
     for problem, out in plans.values():
         assert out.failed_step is None, out.message

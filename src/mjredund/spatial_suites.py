@@ -47,6 +47,7 @@ from typing import Any
 
 import mujoco
 import numpy as np
+from scipy.spatial import cKDTree
 
 from mjredund import core_kernels as ck
 from mjredund import obstacles, suites
@@ -55,6 +56,7 @@ from mjredund.core import core_of
 from mjredund.errors import MjRedundError, ModelError
 from mjredund.model import MAX_CONTOUR_STEPS
 from mjredund.requirements import REQUIREMENTS
+from mjredund.solvers import optimal7
 from mjredund.spatial_task import SpatialArm, SpatialProblem, spatial_arm, tilted_frame
 from mjredund.suites import (
     _MAX_DRAWS_PER_TASK,
@@ -84,6 +86,7 @@ _STILL = 1e-9  # [m] a guard whose distance varies less along the self-motion do
 # step moves a joint ~0.1 rad, while the nearest sample of another piece of the set (the followed piece
 # left the joint ranges) is usually radians away.
 JUMP = 0.5
+_LOOKAHEAD_CHUNK = 64  # references whose sets are sampled at once (~5 MB)
 
 # Keys of a family (also valid at the top level, as every family's defaults) and their defaults: the
 # Panda's flagship post and contour (models/panda.xml) but 0.55 m straight ahead, where the tool can
@@ -455,19 +458,22 @@ def followed(solver, refs: np.ndarray, motion: s7.SelfMotion, start: np.ndarray)
     q = motion.q[start]
     reached = np.zeros(len(start), dtype=int)
     alive = np.ones(len(start), dtype=bool)
-    for k in range(1, len(refs)):
-        there = solver.self_motion(refs[k, :3], refs[k, 3:].reshape(3, 3), SAMPLES).q
-        rows = np.flatnonzero(alive)
-        if not len(there):
-            break
-        change = np.abs(q[rows, None, :] - there[None, :, :]).max(axis=2)
-        nearest = change.argmin(axis=1)
-        ok = change[np.arange(len(rows)), nearest] <= JUMP
-        q[rows[ok]] = there[nearest[ok]]
-        alive[rows[~ok]] = False
-        reached[alive] = k
-        if not alive.any():
-            break
+    grid = solver.grid(SAMPLES)
+    for first in range(1, len(refs), _LOOKAHEAD_CHUNK):
+        chunk = refs[first:first + _LOOKAHEAD_CHUNK]
+        sets, inside = optimal7.sampled_sets(solver, chunk[:, :3], chunk[:, 3:].reshape(-1, 3, 3), grid)
+        for k, (states, ok) in enumerate(zip(sets, inside, strict=True), start=first):
+            there = states[ok]
+            if not len(there):
+                return reached
+            rows = np.flatnonzero(alive)
+            change, nearest = cKDTree(there).query(q[rows], p=np.inf)  # the largest joint change
+            near = change <= JUMP
+            q[rows[near]] = there[nearest[near]]
+            alive[rows[~near]] = False
+            if not alive.any():
+                return reached
+            reached[alive] = k
     return reached
 
 

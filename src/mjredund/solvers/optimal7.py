@@ -415,6 +415,22 @@ def plan(problem: SpatialProblem, params: OptimalParams | None = None) -> Plan7:
     return Plan7(path, cost, grid_cost, passes, bound, finest=finest, **words)
 
 
+def sampled_sets(solver: s7.ArmAngleSolver | s7.Q7Solver, pos: np.ndarray, rot: np.ndarray,
+                 parameter: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The compiled closed form at tool poses ``pos (K, 3)``, ``rot (K, 3, 3)`` and parameter values
+    ``(P,)``: every label's configuration ``(K, P, 8, 7)`` [rad] and whether it lies inside the joint
+    ranges ``(K, P, 8)``, as the solver's ``at`` gives them (held to it by the tests), about ten times
+    faster."""
+    parameter = np.asarray(parameter, dtype=float)
+    k, p = len(pos), len(parameter)
+    q = np.empty((k * p, _LABELS, 7))
+    ok = np.empty((k * p, _LABELS), bool)
+    _closed_states(*_Closed.of(solver).fields(), np.ascontiguousarray(pos, dtype=float),
+                   np.ascontiguousarray(rot, dtype=float), np.repeat(np.arange(k, dtype=np.int64), p),
+                   np.tile(parameter, k), q, ok)
+    return q.reshape(k, p, _LABELS, 7), ok.reshape(k, p, _LABELS)
+
+
 _kernels_loaded = False
 
 
