@@ -89,21 +89,20 @@ JUMP = 0.5
 _LOOKAHEAD_CHUNK = 64  # references whose sets are sampled at once (~5 MB)
 
 # Keys of a family (also valid at the top level, as every family's defaults) and their defaults: the
-# Panda's flagship post and contour (models/panda.xml) but 0.55 m straight ahead, where the tool can
-# start facing the base, and a shorter arc.
+# Panda's flagship post and contour (models/panda.xml) but 0.45 m straight ahead, the circle 0.4 m up and a
+# shorter arc, which the Panda can follow inside its joint ranges (at 0.55 m and 0.3 m it cannot: no home
+# gets through), and the home rule that makes tasks feasible.
 FAMILY_KEYS: dict[str, Any] = {
     "arm": "panda",
-    "post_distance": 0.55,      # [m] from the base's axis to the post's foot, horizontally
+    "post_distance": 0.45,      # [m] from the base's axis to the post's foot, horizontally
     "post_bearing_deg": 0.0,    # direction of the post's foot from the base, from world x
     "post_radius": 0.04,        # [m]
     "post_length": 0.8,         # [m], standing on the table
     "tilt_deg": 0.0,            # the post's (and the circle's) axis from vertical
     "tilt_azimuth_deg": 0.0,    # the way it leans, from the bearing: 0 away from the base, 180 towards it
-    "contour_height": 0.3,      # [m] z of the circle's centre
+    "contour_height": 0.4,      # [m] z of the circle's centre
     "standoff": 0.005,          # [m] the tip off the post's surface
-    # Reference 0's polar angle from the side facing the base. At 0 the tool's axis meets joint 1's, where
-    # the Panda's closed form (selfmotion7.Q7Solver) finds no configuration: the default is off it.
-    "start_deg": 15.0,
+    "start_deg": 15.0,          # reference 0's polar angle from the side facing the base
     "step_deg": -3.0,           # polar angle a step (the sign the sense)
     "steps": 40,                # K
     "roll_deg": 0.0,            # the tool's turn about its axis
@@ -112,7 +111,7 @@ FAMILY_KEYS: dict[str, Any] = {
     "distractor_size": 0.04,    # [m] a sphere's radius, a box's half side, a post's radius
     "distractor_gap": 0.06,     # [m] its surface from the tool tip at a drawn reference, about
     "home_margin": 0.005,       # [m] home's clearance beyond both modes' d0; the tool's from the table
-    "home": "random",
+    "home": "lookahead",
 }
 SUITE_KEYS = {"name", "seed", "count", "family"}
 # Valid values: (low, high) both inclusive, or the names a key takes.
