@@ -143,7 +143,8 @@ def test_a_mujoco_gl_that_mujoco_refuses_is_one_line_for_every_tool(tmp_path, to
     assert proc.returncode == 2
     assert proc.stderr.startswith(f"{tool}.py: error: MuJoCo cannot start with MUJOCO_GL=bogus (")
     assert proc.stderr.count("\n") == 1
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["db"] and sorted(p.name for p in db.parent.iterdir()) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["db"]
+    assert sorted(p.name for p in db.parent.iterdir()) == before
 
 
 @pytest.mark.parametrize("backend", ["glfw", "osmesa"])
