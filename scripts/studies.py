@@ -1,7 +1,8 @@
 """The README's studies, each run through the sweep engine into its own results database and read back
 with SQL and the report's aggregates (mjredund.report), then written into README.md between its markers.
 
-    python scripts/studies.py {ga-seeds,sensitivity,standard,spatial,all} [--workers N] [--results DIR] [--fresh]
+    python scripts/studies.py {ga-seeds,sensitivity,standard,spatial,all} [--workers N | --scheduler ADDRESS]
+                              [--results DIR] [--fresh]
 
 ga-seeds     the GA over seeds 0 … N−1 on the paper's task in both clearance modes: mean, standard
              deviation, min and max of the total joint displacement of the successful runs and the
@@ -18,11 +19,13 @@ standard     suites/standard.toml, every method in both modes, GA seeds 0-2; its
              results/standard-report/, its screenshot to docs/report-standard.png and its gap figure to
              docs/standard-gap.png (results/standard.sqlite).
 spatial      suites/spatial.toml (the seven-joint arms): every method tuned on the first TUNING_TASKS tasks
-             of the training split (mjredund.tuning), then at its defaults and tuned on the held-out split,
-             GA seeds 0-2: success with Wilson intervals, the gap to the certified optimum, failures by
-             kind, step times against mink's and pink's, beside the standard suite's 4-joint results when
-             results/standard.sqlite exists (results/spatial.sqlite, its report in results/spatial-report/).
-             It says how many cases and about how long before it starts.
+             of the training split (mjredund.tuning), then at its defaults and tuned on every task of both
+             splits, GA seeds 0-2: on the held-out split, success with Wilson intervals, the gap to the
+             certified optimum, failures by kind, step times against mink's and pink's, beside the
+             standard suite's 4-joint results when results/standard.sqlite exists; the training split's
+             success beside it (results/spatial.sqlite, its report in results/spatial-report/, its
+             figure docs/spatial-success.png and the report's screenshot docs/report-spatial.png). It says
+             how many cases and about how long before it starts; --scheduler runs it on a Dask cluster.
 
 Every figure is the result record's (MuJoCo recomputes it from the references; no solver grades itself).
 A database that holds runs of another plan is refused (--fresh starts it anew); the same command resumes
@@ -66,12 +69,15 @@ STANDARD_SUITE = ROOT / "suites" / "standard.toml"
 STUDIES = ("ga-seeds", "sensitivity", "standard", "spatial")
 SPATIAL_SUITE = ROOT / "suites" / "spatial.toml"
 # The spatial study tunes on the first this many tasks of the training split: each is swept over every
-# method's whole search space (about a hundred configurations), the cost that bounds the study.
+# method's whole search space (up to 17 configurations), the cost that bounds the study.
 TUNING_TASKS = 20
-# Wall time of one case on one worker [s] on these machines (bench_sweep.py --tasks suites/arms.toml, the
-# optimum from bench_optimal.py), to say how long the spatial study will take before it starts.
-CASE_SECONDS = {"ga": 0.6, "pink": 0.8, "optimal": 3.0}
-CASE_SECONDS_OTHER = 0.35
+# Wall time of one case on one worker [s] on these machines (the median of each method's cases in a
+# sweep of 8 tasks of suites/spatial.toml, two workers, kernels loaded), and the one-off start [s] of
+# each worker (numba loads, or on a fresh clone compiles, the kernels of every method), to say how long
+# the spatial study will take before it starts.
+CASE_SECONDS = {"ga": 0.15, "pink": 0.3, "optimal": 1.0}
+CASE_SECONDS_OTHER = 0.12
+WORKER_START_SECONDS = 150.0
 
 # The sensitivity grid: one parameter at a time, the others at their defaults (the paper's values).
 SENSITIVITY = {
@@ -516,20 +522,22 @@ def spatial_methods() -> list[str]:
 
 def spatial_plan(tasks: Sequence, methods: Sequence[str], seeds: Sequence[int], tuning_tasks: int = TUNING_TASKS
                  ) -> dict[str, Any]:
-    """What the spatial study will sweep: the tasks it tunes on and holds out, the cases of each part and
+    """What the spatial study will sweep: the tasks it tunes on (the first ``tuning_tasks`` of the
+    training split) and holds out, the cases of each part (tuning; then the defaults and the tuned
+    configuration on every task, both splits; the optimum of every task in each mode, its feasibility) and
     the seconds they take on one worker (CASE_SECONDS)."""
     from mjredund import tuning
 
-    train = [t for t in tasks if t.split == "train"][:tuning_tasks]
+    train = [t for t in tasks if t.split == "train"]
     test = [t for t in tasks if t.split == "test"]
     per_task = {m: len(CLEARANCE_MODES) * (len(seeds) if get_method(m).stochastic else 1) for m in methods}
-    tune_cases = {m: per_task[m] * len(tuning.configurations(m)) * len(train) for m in methods}
-    held_cases = {m: 2 * per_task[m] * len(test) for m in methods}  # defaults and tuned (the same if they tie)
-    optimum = len(CLEARANCE_MODES) * (len(train) + len(test))
-    seconds = (sum((tune_cases[m] + held_cases[m]) * CASE_SECONDS.get(m, CASE_SECONDS_OTHER) for m in methods)
+    tune_cases = {m: per_task[m] * len(tuning.configurations(m)) * min(tuning_tasks, len(train)) for m in methods}
+    all_cases = {m: 2 * per_task[m] * len(tasks) for m in methods}  # defaults and tuned (the same if they tie)
+    optimum = len(CLEARANCE_MODES) * len(tasks)
+    seconds = (sum((tune_cases[m] + all_cases[m]) * CASE_SECONDS.get(m, CASE_SECONDS_OTHER) for m in methods)
                + optimum * CASE_SECONDS["optimal"])
-    return {"train": train, "test": test, "cases": sum(tune_cases.values()) + sum(held_cases.values()) + optimum,
-            "seconds": seconds}
+    return {"tuning": train[:tuning_tasks], "train": train, "test": test,
+            "cases": sum(tune_cases.values()) + sum(all_cases.values()) + optimum, "seconds": seconds}
 
 
 _KINDS_SQL = """
@@ -543,25 +551,32 @@ WHERE t.split = 'test' AND r.params = '{}' AND r.step_time_median IS NOT NULL
 
 
 def spatial(db: Path, suite: Path, seeds: Sequence[int], workers: int, fresh: bool, report_dir: Path,
-            progress: Progress, *, tuning_tasks: int = TUNING_TASKS, methods: Sequence[str] | None = None
-            ) -> dict[str, Any]:
-    """The spatial study (module docstring): tune, hold out, report, and the figures of its README block."""
+            progress: Progress, *, tuning_tasks: int = TUNING_TASKS, methods: Sequence[str] | None = None,
+            scheduler: str | None = None) -> dict[str, Any]:
+    """The spatial study (module docstring): tune, run defaults and tuned on both splits, report, and the
+    figures of its README block; on the Dask cluster at ``scheduler`` when given, else on ``workers``."""
     from mjredund import tuning
 
     methods = spatial_methods() if methods is None else list(methods)
     t0 = time.perf_counter()
     tasks, _ = suites.load_tasks(suite)
     plan = spatial_plan(tasks, methods, seeds, tuning_tasks)
-    minutes = plan["seconds"] / max(1, workers) / 60
-    progress(f"spatial: {len(tasks)} tasks, tuning on {len(plan['train'])} and holding out {len(plan['test'])}: "
-             f"about {plan['cases']} cases, about {minutes:.0f} min on {max(1, workers)} worker(s)")
+    if scheduler is not None:
+        pool = sweep.DaskPool(scheduler, case_timeout=CASE_TIMEOUT)
+        where, slots = pool.description, max(1, sum(pool.client.nthreads().values()))
+    else:
+        pool = sweep.InlinePool() if workers == 0 else sweep.LocalPool(workers, case_timeout=CASE_TIMEOUT)
+        where, slots = f"{max(1, workers)} worker(s)", max(1, workers)
+    minutes = (plan["seconds"] / slots + WORKER_START_SECONDS) / 60
+    progress(f"spatial: {len(tasks)} tasks, tuning on {len(plan['tuning'])} of the {len(plan['train'])} of the "
+             f"training split, {len(plan['test'])} held out: about {plan['cases']} cases, about {minutes:.0f} min "
+             f"on {where}")
     if fresh:
         for suffix in ("", "-wal", "-shm"):
             Path(f"{db}{suffix}").unlink(missing_ok=True)
-    pool = sweep.InlinePool() if workers == 0 else sweep.LocalPool(workers, case_timeout=CASE_TIMEOUT)
     try:
-        best = tuning.tune(db, plan["train"], methods, seeds=seeds, pool=pool, progress=True)
-        tuning.held_out(db, plan["test"], best, seeds=seeds, pool=pool, progress=True)
+        best = tuning.tune(db, plan["tuning"], methods, seeds=seeds, pool=pool, progress=True)
+        tuning.evaluate(db, tasks, best, seeds=seeds, pool=pool, progress=True)
     finally:
         pool.close()
     wall = time.perf_counter() - t0
@@ -574,9 +589,12 @@ def spatial(db: Path, suite: Path, seeds: Sequence[int], workers: int, fresh: bo
     for method, t in _query(db, _STEP_SQL):
         steps.setdefault(method, []).append(t)
     median = {m: float(np.median(v)) for m, v in steps.items()}
-    rows = []
-    for r in data.heldout:
+    rows, training = [], []
+    for r in data.by_split:
         d, t = r["defaults"], r["tuned"]
+        if r["split"] == "train":
+            training.append([r["method"], r["mode"], _held(d), _held(t)])
+            continue
         rows.append([r["method"], r["mode"], _held(d), _f(d["median"]), _f(d["p95"]), _held(t), _f(t["median"]),
                      _f(t["p95"]), r["config"],
                      ", ".join(f"{k} {n}" for k, n in sorted(kinds.get((r["method"], r["mode"]), {}).items())) or "–"])
@@ -584,8 +602,11 @@ def spatial(db: Path, suite: Path, seeds: Sequence[int], workers: int, fresh: bo
                                                  for p in ("mink", "pink"))]
               for m in report.ordered(sorted(median), report.METHOD_ORDER)]
     planar = _planar_beside(ROOT / "results" / "standard.sqlite")
-    return {"rows": rows, "ratios": ratios, "planar": planar, "wall": wall, "plan": plan, "tasks": len(tasks),
-            "workers": workers, "seeds": list(seeds)}
+    feasible = _query(db, "SELECT t.arm, count(*), SUM(t.feasible_ccp), SUM(t.feasible_links) FROM tasks t "
+                          "GROUP BY t.arm ORDER BY t.arm")
+    return {"rows": rows, "training": training, "ratios": ratios, "planar": planar, "wall": wall, "plan": plan,
+            "tasks": len(tasks), "workers": workers, "where": where, "seeds": list(seeds), "feasible": feasible,
+            "by_split": data.by_split}
 
 
 def _held(f: dict[str, Any]) -> str:
@@ -617,20 +638,64 @@ def spatial_block(out: dict[str, Any], suite: Path) -> str:
     except ValueError:
         shown = suite
     plan = out["plan"]
+    feasible = "; ".join(f"{arm}: {n} tasks, feasible {c} in ccp and {lk} in links mode"
+                         for arm, n, c, lk in out["feasible"])
     text = ("### 4. The seven-joint arms: defaults and tuned, on held-out tasks\n\n"
             f"`python scripts/studies.py spatial --workers {out['workers']}` generates `{shown}` ({out['tasks']} "
-            f"tasks on the Panda and the iiwa), tunes every method on {len(plan['train'])} tasks of the training "
-            f"split and sweeps it at its defaults and tuned on the {len(plan['test'])} held-out ones, GA seeds "
-            f"{out['seeds'][0]}–{out['seeds'][-1]}, into `results/spatial.sqlite` ({plan['cases']} cases planned; "
-            f"it took {minutes} min {seconds:02d} s). The gap is Σ|Δθ| over the task's certified optimum in that "
-            "mode, on the successful runs.\n\n" + markdown_table(SPATIAL_HEADERS, out["rows"])
+            f"tasks on the Panda and the iiwa; by the certified optimum, {feasible}), tunes every method on "
+            f"{len(plan['tuning'])} tasks of the training split ({len(plan['train'])} tasks), then runs it at its "
+            f"defaults and tuned on every task, GA seeds {out['seeds'][0]}–{out['seeds'][-1]}, into "
+            f"`results/spatial.sqlite` on {out['where']} ({plan['cases']} cases planned; it took {minutes} min "
+            f"{seconds:02d} s). On the {len(plan['test'])} held-out tasks, which tuning never saw (runs over "
+            "tasks and seeds, infeasible tasks included; the gap is Σ|Δθ| over the task's certified optimum in "
+            "that mode, on the successful runs):\n\n" + markdown_table(SPATIAL_HEADERS, out["rows"])
+            + "\n\n![success on the held-out tasks, defaults and tuned](docs/spatial-success.png)\n\n"
+              f"The same on the training split ({len(plan['train'])} tasks, of which tuning saw "
+              f"{len(plan['tuning'])}):\n\n"
+            + markdown_table(["method", "mode", "succeeded, defaults", "succeeded, tuned"], out["training"])
             + "\n\nStep time at the defaults on the held-out tasks (median of the runs' medians), and how many "
               "times faster than mink's and pink's:\n\n"
             + markdown_table(["method", "step ms", "× mink", "× pink"], out["ratios"]))
     if out["planar"]:
         text += ("\n\nThe same methods on the standard suite's 4-joint planar tasks (study 3), succeeded:\n\n"
                  + markdown_table(["method", "mode", "succeeded"], out["planar"]))
-    return text
+    return text + ("\n\nThe report page (`results/spatial-report/index.html`), its tables by split and the "
+                   "thumbnails of the tasks:\n\n![the spatial study's report](docs/report-spatial.png)")
+
+
+def spatial_figure(by_split: Sequence[dict[str, Any]], path: Path) -> None:
+    """Success on the held-out split per method and mode, at the defaults and tuned, with the 95 % Wilson
+    intervals."""
+    from matplotlib.figure import Figure
+
+    from mjredund.files import write_atomically
+    from mjredund.report_figures import method_colours
+
+    rows = [r for r in by_split if r["split"] == "test"]
+    colours = method_colours(report.ordered(sorted({r["method"] for r in rows}), report.METHOD_ORDER))
+    fig = Figure(figsize=(10, 3.6), dpi=100, layout="constrained")
+    axes = fig.subplots(1, len(CLEARANCE_MODES), sharey=True, squeeze=False)[0]
+    for ax, mode in zip(axes, CLEARANCE_MODES, strict=True):
+        mine = [r for r in rows if r["mode"] == mode]
+        for i, r in enumerate(mine):
+            for j, tag in enumerate(("defaults", "tuned")):
+                f = r[tag]
+                if not f["runs"]:
+                    continue
+                x = i + (j - 0.5) * 0.38
+                ax.bar(x, 100 * f["rate"], 0.36, color=colours[r["method"]], alpha=0.45 if tag == "defaults" else 1.0,
+                       label=tag if i == 0 else None)
+                ax.errorbar(x, 100 * f["rate"], yerr=[[100 * (f["rate"] - f["lo"])], [100 * (f["hi"] - f["rate"])]],
+                            color="0.2", capsize=3, lw=1)
+        ax.set_xticks(range(len(mine)), [r["method"] for r in mine], fontsize=8, rotation=20)
+        ax.set_title(f"{mode} mode", fontsize=10)
+        ax.set_ylim(0, 100)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel("succeeded on held-out tasks [%]")
+    axes[0].legend(fontsize=8, loc="upper left", title="pale: defaults", title_fontsize=8)
+    fig.suptitle("The seven-joint arms: success at the defaults (pale) and tuned (full), 95 % Wilson intervals",
+                 fontsize=11)
+    write_atomically(path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
 
 
 def screenshot(page: Path, png: Path, size: tuple[int, int] = SCREENSHOT,
@@ -672,6 +737,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", default=str(STANDARD_SUITE), help="standard: the suite (default: suites/standard.toml)")
     p.add_argument("--spatial-suite", default=str(SPATIAL_SUITE),
                    help="spatial: the suite (default: suites/spatial.toml)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="spatial: run the cases on the Dask cluster at ADDRESS (e.g. tcp://127.0.0.1:8786) "
+                        "instead of local workers; the rows are the same bit for bit")
     p.add_argument("--results", default=str(ROOT / "results"), metavar="DIR",
                    help="folder of the databases and the standard report (default: results/)")
     p.add_argument("--fresh", action="store_true", help="delete the study's database first and run every case")
@@ -736,8 +804,12 @@ def _run(args: argparse.Namespace) -> int:
             write(block.removeprefix("study-"), sensitivity_block(out, arm, _relative(args.model)))
         elif study == "spatial":
             out = spatial(results / "spatial.sqlite", spatial_suite, standard_seeds, args.workers, args.fresh,
-                          results / "spatial-report", progress)
+                          results / "spatial-report", progress, scheduler=args.scheduler)
             print(text_table(SPATIAL_HEADERS, out["rows"]))
+            if not args.no_docs:
+                spatial_figure(out["by_split"], DOCS / "spatial-success.png")
+                screenshot(results / "spatial-report" / "index.html", DOCS / "report-spatial.png")
+                print(f"wrote {DOCS / 'spatial-success.png'} and {DOCS / 'report-spatial.png'}")
             write(study, spatial_block(out, spatial_suite))
         else:
             out = standard(results / "standard.sqlite", suite, standard_seeds, args.workers, args.fresh,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import sqlite3
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import TINY_SUITE
 
-from mjredund import suites
+from mjredund import suites, sweep, tuning
 from mjredund.errors import MjRedundError
 from mjredund.results import run_method
 from mjredund.solvers import make_params
@@ -225,34 +226,79 @@ post_bearing_deg = {uniform = [-20, 20]}
 """
 
 
-def test_spatial_study_tunes_on_training_tasks_and_scores_defaults_and_tuned_on_held_out_ones(tmp_path):
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    """The spatial study on 4 iiwa tasks, gpm-rpf tuned on one: (its folder, tasks, plan, lines, output)."""
+    tmp_path = tmp_path_factory.mktemp("spatial-study")
     suite = tmp_path / "tiny.toml"
     suite.write_text(TINY_SPATIAL)
     tasks, _ = suites.load_tasks(suite)
     plan = studies.spatial_plan(tasks, ["gpm-rpf"], [0], tuning_tasks=1)
-    assert len(plan["train"]) == 1 and plan["test"] and all(t.split == "test" for t in plan["test"])
     lines = []
     out = studies.spatial(tmp_path / "s.sqlite", suite, [0], 0, True, tmp_path / "report", lines.append,
                           tuning_tasks=1, methods=["gpm-rpf"])
-    assert lines[0].startswith(f"spatial: 4 tasks, tuning on 1 and holding out {len(plan['test'])}: about "
-                               f"{plan['cases']} cases, about ")
+    return tmp_path, tasks, plan, lines, out
+
+
+def test_spatial_study_tunes_on_training_tasks_and_scores_defaults_and_tuned_on_both_splits(tiny_study):
+    tmp_path, tasks, plan, lines, out = tiny_study
+    suite = tmp_path / "tiny.toml"
+    assert len(plan["tuning"]) == 1 and plan["tuning"][0].split == "train"
+    assert plan["test"] and all(t.split == "test" for t in plan["test"])
+    assert len(plan["train"]) + len(plan["test"]) == len(tasks) == 4
+    assert lines[0].startswith(f"spatial: 4 tasks, tuning on 1 of the {len(plan['train'])} of the training split, "
+                               f"{len(plan['test'])} held out: about {plan['cases']} cases, about ")
     con = sqlite3.connect(tmp_path / "s.sqlite")
     try:
         split = dict(con.execute("SELECT task_id, split FROM tasks"))
-        tuned_on = {k for (k,) in con.execute("SELECT DISTINCT task_id FROM runs WHERE params != '{}'")}
+        params = {}
+        for task_id, p in con.execute("SELECT task_id, params FROM runs WHERE method = 'gpm-rpf'"):
+            params.setdefault(task_id, set()).add(p)
+        tuned = dict(((m, d), c) for m, d, c in con.execute("SELECT method, mode, config FROM tuned"))
         held = con.execute("SELECT r.mode, count(*), SUM(r.status = 'ok') FROM runs r JOIN tasks t ON "
                            "t.task_id = r.task_id WHERE t.split = 'test' AND r.method = 'gpm-rpf' AND "
                            "r.params = '{}' GROUP BY r.mode").fetchall()
     finally:
         con.close()
-    # The search ran on the training task only (the held-out ones see the tuned point alone, if it is not the
-    # defaults), and the table's defaults column counts the held-out runs at the defaults.
-    train_id = plan["train"][0].task_id
-    assert split[train_id] == "train"
-    assert all(split[k] == "test" for k in tuned_on - {train_id})
+    # The search ran on the tuning task only; every task, of either split, has the defaults and the tuned
+    # point (one and the same when the defaults won).
+    tuning_id = plan["tuning"][0].task_id
+    assert split[tuning_id] == "train" and len(params[tuning_id]) == len(tuning.configurations("gpm-rpf"))
+    chosen = {"{}"} | {sweep.canonical_params(tuning.realise("gpm-rpf", json.loads(c), 7)) for c in tuned.values()}
+    assert set(params) == {t.task_id for t in tasks}
+    assert all(p == chosen for k, p in params.items() if k != tuning_id)
     rows = {r[1]: r for r in out["rows"]}
     for mode, n, ok in held:
         assert rows[mode][2].startswith(f"{ok}/{n} (")
+    assert {r[0] for r in out["training"]} == {"gpm-rpf"} and len(out["feasible"]) == 1
     assert (tmp_path / "report" / "index.html").exists()
     block = studies.spatial_block(out, suite)
     assert block.startswith("### 4. The seven-joint arms") and "| gpm-rpf | ccp |" in block
+    studies.spatial_figure(out["by_split"], tmp_path / "success.png")
+    assert (tmp_path / "success.png").stat().st_size > 5000
+
+
+def test_the_spatial_reports_page_shows_both_splits_and_the_thumbnails_in_chromium(tiny_study):
+    from test_report import _browser_or_skip, _chromium
+
+    tmp_path, tasks, plan, _, out = tiny_study
+    sync_playwright = _browser_or_skip()
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=_chromium(), args=studies.CHROMIUM_FLAGS)
+        try:
+            page = browser.new_page()
+            page.goto((tmp_path / "report" / "index.html").resolve().as_uri(), wait_until="load")
+            rows = page.evaluate("() => [...document.querySelectorAll('table#splits tbody tr')].map(r => "
+                                 "[...r.cells].map(c => c.textContent))")
+            thumbs = page.evaluate("() => [...document.querySelectorAll('div.gallery img')].map(i => "
+                                   "[i.complete, i.naturalWidth])")
+        finally:
+            browser.close()
+    # Per split, mode: the defaults' and the tuned runs, as the study's own figures count them.
+    want = {(r["split"], r["mode"]): r for r in out["by_split"]}
+    assert [(row[0], row[2]) for row in rows] == [(s, m) for s in ("held-out", "training") for m in ("ccp", "links")]
+    for row in rows:
+        figures = want["test" if row[0] == "held-out" else "train", row[2]]
+        assert row[3] == str(figures["defaults"]["runs"]) and row[8] == str(figures["tuned"]["runs"])
+    assert figures["defaults"]["runs"] == len(plan["train"])  # the training split's every task, at the defaults
+    assert len(thumbs) == len(tasks) and all(done and width > 0 for done, width in thumbs)

@@ -176,26 +176,28 @@ def test_ties_go_to_the_earlier_configuration():
     assert tuning.configurations("pink") == tuning.configurations("pink")
 
 
-def test_the_report_table_holds_the_held_out_figures(tasks, tuned):
+def test_the_report_table_holds_both_splits_figures(tasks, tuned):
     db, best, _ = tuned
     with resultsdb.reading(db) as con:
         data = report.collect(con, source="t")
-    scores = _scores(db, tasks, "test")
-    table = report.held_out_table(data)
-    assert [(r[0], r[1]) for r in table.rows] == [("gpm-rpf", "ccp"), ("gpm-rpf", "links")]
+    table = report.by_split_table(data)
+    # The held-out split first; the training split's rows are the tuning's own runs.
+    assert [tuple(r[:3]) for r in table.rows] == [(s, "gpm-rpf", m) for s in ("held-out", "training")
+                                                  for m in ("ccp", "links")]
     for row in table.rows:
-        cfg = sweep.canonical_params(best["gpm-rpf", row[1]].config)
-        for offset, params in ((2, "{}"), (7, cfg)):
-            runs, ok, gaps = scores[row[1], params]
+        scores = _scores(db, tasks, "test" if row[0] == "held-out" else "train")
+        cfg = sweep.canonical_params(best["gpm-rpf", row[2]].config)
+        for offset, params in ((3, "{}"), (8, cfg)):
+            runs, ok, gaps = scores[row[2], params]
             assert row[offset] == str(runs)
             assert row[offset + 1] == f"{100 * ok / runs:.1f}"
             lo, hi = report.wilson_interval(ok, runs)
             assert row[offset + 2] == f"{100 * lo:.1f} – {100 * hi:.1f}"
             assert row[offset + 3] == (f"{_median(gaps):.3f}" if gaps else "–")
-        assert row[-1] == tuning.describe(best["gpm-rpf", row[1]].config)
+        assert row[-1] == tuning.describe(best["gpm-rpf", row[2]].config)
     secs = report.sections(data)
-    assert "<!-- table heldout -->" in report.render_markdown(data, secs)
-    assert '<table id="heldout">' in report.render_html(data, secs)
+    assert "<!-- table splits -->" in report.render_markdown(data, secs)
+    assert '<table id="splits">' in report.render_html(data, secs)
 
 
 def test_no_tuned_runs_no_table(tmp_path):
@@ -204,7 +206,7 @@ def test_no_tuned_runs_no_table(tmp_path):
     make_db(tmp_path / "r.sqlite")
     with resultsdb.reading(tmp_path / "r.sqlite") as con:
         data = report.collect(con)
-    assert data.heldout == [] and "heldout" not in report.render_markdown(data, report.sections(data))
+    assert data.by_split == [] and "splits" not in report.render_markdown(data, report.sections(data))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -263,7 +265,7 @@ def test_a_database_of_schema_3_is_read_as_it_is_and_gets_its_splits(tasks, tune
     con.close()
     before = db.read_bytes()
     with resultsdb.reading(db) as con:
-        assert report.collect(con).heldout == []  # no splits, no tuning: no table
+        assert report.collect(con).by_split == []  # no splits, no tuning: no table
     assert db.read_bytes() == before
     assert sweep_cli.main(["--tasks", str(tasks_file(tasks, tmp_path)), "--methods", "gpm-mxdc", "--modes", "ccp",
                            "--workers", "0", "--db", str(db), "--quiet"]) == 0

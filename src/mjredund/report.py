@@ -111,7 +111,7 @@ class ReportData:
     methods: list[str] = field(default_factory=list)
     modes: list[str] = field(default_factory=list)
     arms: dict[str, int] = field(default_factory=dict)  # spatial arm's model name -> its tasks with runs
-    heldout: list[dict[str, Any]] = field(default_factory=list)  # per tuned method and mode (_held_out)
+    by_split: list[dict[str, Any]] = field(default_factory=list)  # per split, tuned method and mode (_by_split)
     # The spatial tasks with runs (_spatial_tasks): task_id, name, arm, model, feasible and methods per mode.
     spatial_tasks: list[dict[str, Any]] = field(default_factory=list)
 
@@ -142,7 +142,7 @@ def _collect(con: sqlite3.Connection, source: str) -> ReportData:
     step, step_values = _step_time(con, groups)
     return ReportData(source, counts, versions, groups, _summary(con, groups), gap, gap_values, seeds,
                       seed_totals, step, step_values, _success_map(con, label), _head_to_head(con, modes),
-                      _sweeps(con), methods, modes, _arms(con), _held_out(con), _spatial_tasks(con, modes))
+                      _sweeps(con), methods, modes, _arms(con), _by_split(con), _spatial_tasks(con, modes))
 
 
 def _task_label_sql(con: sqlite3.Connection) -> str:
@@ -252,19 +252,20 @@ def _gap(con, groups):
     return rows, values
 
 
-_HELD_OUT_SQL = """
+_BY_SPLIT_SQL = """
 SELECT r.params, t.n_joints, r.status = 'ok',
        r.total_joint_displacement / NULLIF(CASE r.mode WHEN 'ccp' THEN t.optimum_ccp
                                                        WHEN 'links' THEN t.optimum_links END, 0)
-FROM runs r JOIN tasks t ON t.task_id = r.task_id WHERE t.split = 'test' AND r.method = ? AND r.mode = ?
+FROM runs r JOIN tasks t ON t.task_id = r.task_id WHERE t.split = ? AND r.method = ? AND r.mode = ?
 """
+SPLITS = {"test": "held-out", "train": "training"}  # tasks.split -> its name on the page, held-out first
 
 
-def _held_out(con) -> list[dict[str, Any]]:
-    """Per method and mode of the database's ``tuned`` table (mjredund.tuning), over its runs on the test
-    split: the defaults' (params ``{}``) and the tuned configuration's (realised for each task's joints)
-    runs, successes with the Wilson interval, and the median and p95 gap over the successful runs on tasks
-    whose optimum is known."""
+def _by_split(con) -> list[dict[str, Any]]:
+    """Per split with runs, then per method and mode of the database's ``tuned`` table (mjredund.tuning),
+    over its runs on that split: the defaults' (params ``{}``) and the tuned configuration's (realised for
+    each task's joints) runs, successes with the Wilson interval, and the median and p95 gap over the
+    successful runs on tasks whose optimum is known."""
     from mjredund import tuning
     from mjredund.sweep import canonical_params
 
@@ -272,19 +273,24 @@ def _held_out(con) -> list[dict[str, Any]]:
     if not tuned or not resultsdb.has_column(con, "tasks", "split"):
         return []
     out = []
-    for method, mode in _order_groups(list(tuned)):
-        config = tuned[method, mode]
-        rows = con.execute(_HELD_OUT_SQL, (method, mode)).fetchall()
-        row: dict[str, Any] = {"method": method, "mode": mode, "config": tuning.describe(config)}
-        tuned_params = {n: canonical_params(tuning.realise(method, config, n)) for n in {r[1] for r in rows}}
-        for tag, wanted in (("defaults", dict.fromkeys(tuned_params, "{}")), ("tuned", tuned_params)):
-            mine = [(ok, gap) for params, n, ok, gap in rows if params == wanted[n]]
-            ok = sum(k for k, _ in mine)
-            lo, hi = wilson_interval(ok, len(mine))
-            gaps = np.sort([g for k, g in mine if k and g is not None])
-            row[tag] = {"runs": len(mine), "ok": ok, "rate": ok / len(mine) if mine else None,
-                        "lo": float(lo), "hi": float(hi), "median": _quantile(gaps, 0.5), "p95": _quantile(gaps, 0.95)}
-        out.append(row)
+    for split in SPLITS:
+        for method, mode in _order_groups(list(tuned)):
+            config = tuned[method, mode]
+            rows = con.execute(_BY_SPLIT_SQL, (split, method, mode)).fetchall()
+            if not rows:
+                continue
+            row: dict[str, Any] = {"split": split, "method": method, "mode": mode,
+                                   "config": tuning.describe(config)}
+            tuned_params = {n: canonical_params(tuning.realise(method, config, n)) for n in {r[1] for r in rows}}
+            for tag, wanted in (("defaults", dict.fromkeys(tuned_params, "{}")), ("tuned", tuned_params)):
+                mine = [(ok, gap) for params, n, ok, gap in rows if params == wanted[n]]
+                ok = sum(k for k, _ in mine)
+                lo, hi = wilson_interval(ok, len(mine))
+                gaps = np.sort([g for k, g in mine if k and g is not None])
+                row[tag] = {"runs": len(mine), "ok": ok, "rate": ok / len(mine) if mine else None,
+                            "lo": float(lo), "hi": float(hi), "median": _quantile(gaps, 0.5),
+                            "p95": _quantile(gaps, 0.95)}
+            out.append(row)
     return out
 
 
@@ -445,15 +451,16 @@ def gap_table(data: ReportData) -> Table:
                          "runs (optimum unknown)", "median gap to best", "max gap to best"], rows)
 
 
-def held_out_table(data: ReportData) -> Table:
+def by_split_table(data: ReportData) -> Table:
     def cells(f: dict[str, Any]) -> list[str]:
         return [str(f["runs"]), _pct(f["rate"]), f"{_pct(f['lo'])} – {_pct(f['hi'])}", _f(f["median"], ".3f"),
                 _f(f["p95"], ".3f")]
 
-    rows = [[r["method"], r["mode"], *cells(r["defaults"]), *cells(r["tuned"]), r["config"]] for r in data.heldout]
+    rows = [[SPLITS[r["split"]], r["method"], r["mode"], *cells(r["defaults"]), *cells(r["tuned"]), r["config"]]
+            for r in data.by_split]
     figures = ["runs", "success rate [%]", "95 % Wilson interval [%]", "median gap", "p95 gap"]
-    return Table("heldout", ["method", "mode", *(f"{h} (defaults)" for h in figures),
-                             *(f"{h} (tuned)" for h in figures), "tuned configuration"], rows)
+    return Table("splits", ["split", "method", "mode", *(f"{h} (defaults)" for h in figures),
+                            *(f"{h} (tuned)" for h in figures), "tuned configuration"], rows)
 
 
 def seeds_table(data: ReportData) -> Table:
@@ -561,12 +568,13 @@ def sections(data: ReportData, thumbnails: tuple[dict[str, str], str | None] = (
                    "with its 95 % Wilson interval, and the failures grouped by cause (the table at the end "
                    "says which failure kinds each cause holds).",
                    [("", summary_table(data))], [("outcome.png", "stacked bars of outcomes per method")])]
-    if data.heldout:
-        out.append(Section("Defaults and tuned, held-out split", "Each method at its defaults and at the "
+    if data.by_split:
+        out.append(Section("Defaults and tuned, by split", "Each method at its defaults and at the "
                            "configuration tuned on the training split of the tasks (mjredund.tuning: best "
-                           "success rate, then median gap), both run on the held-out split alone: runs, "
-                           "success rate with its 95 % Wilson interval, and the gap Σ|Δθ| ÷ optimum of the "
-                           "successful runs on tasks whose optimum is known.", [("", held_out_table(data))], []))
+                           "success rate, then median gap), on the held-out split it never saw and on the "
+                           "training split: runs, success rate with its 95 % Wilson interval, and the gap "
+                           "Σ|Δθ| ÷ optimum of the successful runs on tasks whose optimum is known.",
+                           [("", by_split_table(data))], []))
     gap_text = ("A successful run's total joint displacement Σ|Δθ| divided by the task's optimum in that mode "
                 "where it is known, otherwise by the least total any method reached on that task.")
     out.append(Section("Optimality gap", gap_text if has_gaps(data) else "No successful run in this database.",

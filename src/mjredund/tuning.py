@@ -19,7 +19,9 @@ holds. The workflow, each step a sweep into one results database (rows keyed as 
 :func:`held_out` ``(db, tasks, best, seeds=(0,), pool=None, progress=False)``
     sweeps, on the tasks of the test split only, each method at its defaults (params ``{}``) and at its
     tuned configuration ``best`` (what :func:`tune` returned), in the modes ``best`` holds; returns the
-    cases and the sweep's :class:`mjredund.sweep.Outcome`.
+    cases and the sweep's :class:`mjredund.sweep.Outcome`. :func:`evaluate` (same arguments) does the
+    same on every task given, whatever its split: the training split's rows show what tuning gained on
+    the tasks it could see, beside the held-out split's.
 
 Which run is which: a held-out run is one on a task whose ``tasks.split`` is ``test``; it is a defaults
 run when its params are ``{}``, and a tuned run when its params are the ``tuned`` table's configuration
@@ -63,9 +65,11 @@ class Space:
 
 # Per method the parameters its authors (or the paper) tune; angles of the GA's box in degrees.
 SEARCH_SPACES: dict[str, Space] = {
-    "gpm-mxdc": Space({"psi_max": (0.1, 0.2, 0.4, 0.8), "psi_schedule": ("ramp", "constant")},
+    # Up to the values the seven-joint arms need: MXDC completes the Panda's task only at ψ_max ≥ 0.8,
+    # RPF only at ρ0 = 0.12 m (the README's sensitivity study on the Panda).
+    "gpm-mxdc": Space({"psi_max": (0.1, 0.2, 0.4, 0.8, 1.6), "psi_schedule": ("ramp", "constant")},
                       "the paper's ψ_max, under its ramp and held constant"),
-    "gpm-rpf": Space({"eta": (0.1, 0.3, 1.0, 3.0), "rho0": (0.015, 0.02, 0.03)},
+    "gpm-rpf": Space({"eta": (0.1, 0.3, 1.0, 3.0), "rho0": (0.015, 0.03, 0.06, 0.12)},
                      "the paper's η and ρ0 of the repulsive potential"),
     "ga": Space({"delta_theta_deg": (6.0, 8.0, 10.0), "population": (20, 50), "max_generations": (50, 100)},
                 "the GA's box (one half-width for every joint), population and generations"),
@@ -237,16 +241,22 @@ def _store(db, tuned) -> None:
         con.close()
 
 
+def evaluate(db, tasks: Sequence, best: dict[tuple[str, str], Tuned], seeds: Sequence[int] = (0,), pool=None,
+             progress: bool = False) -> tuple[list[sweep.Case], sweep.Outcome]:
+    """Sweep the defaults and the tuned configuration of each of ``best`` on every one of ``tasks``,
+    whatever its split (rows already in the database are kept)."""
+    cases: list[sweep.Case] = []
+    for t in best.values():
+        by = _cases(tasks, t.method, [t.mode], seeds, [{}, t.config])
+        cases += by[0] + by[1]
+    cases = list(dict.fromkeys(cases))
+    return cases, _run(db, tasks, cases, pool, progress)
+
+
 def held_out(db, tasks: Sequence, best: dict[tuple[str, str], Tuned], seeds: Sequence[int] = (0,), pool=None,
              progress: bool = False) -> tuple[list[sweep.Case], sweep.Outcome]:
     """Sweep the defaults and the tuned configuration of each of ``best`` on the test split of ``tasks``."""
-    test = _split(tasks, "test")
-    cases: list[sweep.Case] = []
-    for t in best.values():
-        by = _cases(test, t.method, [t.mode], seeds, [{}, t.config])
-        cases += by[0] + by[1]
-    cases = list(dict.fromkeys(cases))
-    return cases, _run(db, test, cases, pool, progress)
+    return evaluate(db, _split(tasks, "test"), best, seeds, pool, progress)
 
 
 def tuned_configs(con) -> dict[tuple[str, str], dict[str, Any]]:
