@@ -20,10 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
 SUITE = TINY_SUITE
 SWEEP = ["--methods", "gpm-rpf,ga", "--seeds", "0-1", "--quiet"]
-# Every column but the times and the host: what must agree bit for bit wherever a case ran.
-FIGURES = ["run_key", "task_id", "method", "mode", "seed", "params", "status", "version", "joint_references",
-           "error", *(c for c, _ in resultsdb.RUN_FIGURES + resultsdb.SIM_COLUMNS
-                      if c not in ("solve_time", "step_time_median", "step_time_p95", "sim_realtime_factor"))]
+FIGURES = resultsdb.PORTABLE_COLUMNS
 
 
 @pytest.fixture(autouse=True)

@@ -100,13 +100,12 @@ def test_each_row_holds_the_figures_of_run_py_json(serial_db, folder, tmp_path, 
     assert row["status"] == ("ok" if record["success"] else "failed")
     assert json.loads(row["joint_references"]) == record["joint_references"]
     assert len(record["joint_references"]) == STEPS + 1
-    timed = ("solve_time", "step_time_median", "step_time_p95", "sim_realtime_factor")
     for column, _ in resultsdb.RUN_FIGURES:
-        if column not in timed:
+        if column in resultsdb.PORTABLE_COLUMNS:
             want = int(record[column]) if isinstance(record[column], bool) else record[column]
             assert row[column] == want, column
     for column, _ in resultsdb.SIM_COLUMNS:
-        if column not in timed:
+        if column in resultsdb.PORTABLE_COLUMNS:
             want = record["sim"][column.removeprefix("sim_")]
             assert row[column] == (int(want) if isinstance(want, bool) else want), column
 

@@ -52,6 +52,10 @@ SIM_COLUMNS = (
     ("sim_failure_kind", "TEXT"),
 )
 STATUSES = ("ok", "failed", "error", "timeout")
+# Every column of a run but its times and its host: what agrees bit for bit wherever the case ran.
+PORTABLE_COLUMNS = ("run_key", "task_id", "method", "mode", "seed", "params", "status", "version",
+                    "joint_references", "error", *(c for c, _ in RUN_FIGURES + SIM_COLUMNS if c not in (
+                        "solve_time", "step_time_median", "step_time_p95", "sim_realtime_factor")))
 
 SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS tasks (
