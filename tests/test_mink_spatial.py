@@ -43,6 +43,10 @@ def test_every_guard_meets_every_obstacle_the_table_too(spatial, mode):
                 "ccp": [(spheres, problem.d0 - mink_ik.CCP_RADIUS), (capsules, LINK_TOUCH_MARGIN)]}[mode]
     groups = mink_ik.guarded_pairs(problem)
     assert [(sorted(g), set(o), m) for g, o, m in groups] == [(g, obstacles, m) for g, m in expected]
+    # A safety margin moves every minimum distance out by itself, and nothing else.
+    wider = mink_ik.guarded_pairs(problem, 0.003)
+    assert [(g, o) for g, o, _ in wider] == [(g, o) for g, o, _ in groups]
+    assert [m for *_, m in wider] == [m + 0.003 for *_, m in groups]
     for guarded, obstacle_names, _ in groups:
         limit = mink.CollisionAvoidanceLimit(model, [(guarded, obstacle_names)])
         pairs = {frozenset(geom_names(model, p)) for p in limit.geom_id_pairs}
@@ -111,6 +115,19 @@ def test_the_flagship_figures_of_the_module_docstring(name, mode, params, messag
     assert result.iterations.max() <= 2
     if result.success:
         assert problem.first_violation(result.q) is None
+
+
+def test_a_safety_margin_keeps_the_links_that_much_farther_off():
+    # The Panda's links task, whose link 4 passes nearest the post (10.06 mm at dt 1 with no margin).
+    problem = SpatialProblem(load_spatial_arm(MODELS / "panda.xml"), "links")
+    least = {}
+    for margin in (0.0, 0.005):
+        params = mink_ik.MinkParams(dt=1.0, detection_distance=0.02, safety_margin=margin)
+        result = mink_ik.solve(problem, params)
+        assert result.success, result.message
+        least[margin] = clearance.split(problem.arm.link_distances(result.q))[0].min()
+    assert problem.d0 <= least[0.0] < problem.d0 + 0.001
+    assert problem.d0 + 0.005 <= least[0.005] < problem.d0 + 0.006
 
 
 def test_run_py_runs_mink_on_the_panda(capsys, tmp_path):

@@ -26,6 +26,10 @@ Parameters (``MinkParams``), with mink 1.3's own defaults where it has one: ``da
 ``detection_distance`` 0.01 m and ``collision_gain`` 0.85 (``CollisionAvoidanceLimit``). mink has no default
 for the task costs; ``position_cost`` = ``orientation_cost`` = 1 and ``posture_cost`` = 1e-3 are the values in
 its task docstrings. It has none for ``dt``, the iterations or the solver either: 0.01 s, 20, and ``daqp``.
+``safety_margin`` (0) is ours: every minimum distance mink is given is the requirement's plus it. It acts
+only when mink's bound can hold it: with the default dt the bound allows 85 times the remaining gap, and
+a margin changes nothing on the Panda's links task; at ``dt=1 detection_distance=0.02`` a margin of 5 mm
+keeps the links 15.06 mm off instead of 10.06 mm.
 
 What the defaults do (seed task, ``run.py --method mink``): mink does not keep the d0 it is given, and the
 walk stops it where it breaks it. Links mode: step 101, link 3 at 9.18 mm (10 mm asked), 100 steps done
@@ -92,6 +96,8 @@ class MinkParams(Params):
     max_iterations: programmes solved per reference, at most.
     detection_distance: pairs nearer than this enter the collision constraint [m] (mink: 0.01).
     collision_gain: ``gain`` of CollisionAvoidanceLimit (mink: 0.85).
+    safety_margin: added to every minimum distance it is given [m] (0: the requirement's own), so that a
+    programme that crosses its bound still stays outside the requirement's.
     solver: the QP back end (qpsolvers name; must be installed).
     """
 
@@ -103,6 +109,7 @@ class MinkParams(Params):
     max_iterations: int = integer(20, 1, 10_000)
     detection_distance: float = number(0.01, 0.0, 1.0, low_open=True, unit="m")
     collision_gain: float = number(0.85, 0.0, 1.0, low_open=True)
+    safety_margin: float = number(0.0, 0.0, 0.1, unit="m")
     solver: str = choice("daqp", SOLVERS)
 
     def check(self) -> None:
@@ -145,19 +152,20 @@ def planning_model(arm) -> mujoco.MjModel:
         raise ModelError(f"mink's planning copy of {arm.path} does not compile: {str(exc).strip()}") from None
 
 
-def guarded_pairs(problem) -> list[tuple[list[str], list[str], float]]:
+def guarded_pairs(problem, margin: float = 0.0) -> list[tuple[list[str], list[str], float]]:
     """What mink keeps apart in the planning copy, one CollisionAvoidanceLimit each: guarded geoms, the
     obstacle geoms and the minimum distance [m]. The guarded link capsules at the links' planned need
     (d0 in links mode, the touch margin in ccp mode) and, in ccp mode, the CCP spheres at d0 − CCP_RADIUS
-    (module docstring)."""
+    (module docstring); each distance ``margin`` [m] more."""
     arm = problem.arm
     geom = lambda g: _name(arm.model, mujoco.mjtObj.mjOBJ_GEOM, int(g))  # noqa: E731
     obstacles = [geom(g) for g in arm.obstacle_geom_ids]
     points, sites = problem.requirement.guard.members(arm)
     point_need, link_need = problem.requirement.planned_needs(problem.d0)
-    out = [([geom(g) for g in CAPSULES.members(arm)[1]], obstacles, link_need)]
+    out = [([geom(g) for g in CAPSULES.members(arm)[1]], obstacles, link_need + margin)]
     if points:
-        out.insert(0, ([CCP_GEOM.format(i + 1) for i in range(len(sites))], obstacles, point_need - CCP_RADIUS))
+        out.insert(0, ([CCP_GEOM.format(i + 1) for i in range(len(sites))], obstacles,
+                       point_need - CCP_RADIUS + margin))
     return out
 
 
@@ -175,7 +183,7 @@ def solve(problem, params: MinkParams | None = None, rng=None) -> Result:
         mink.CollisionAvoidanceLimit(model, [(guarded, obstacles)], gain=params.collision_gain,
                                      minimum_distance_from_collisions=minimum,
                                      collision_detection_distance=params.detection_distance)
-        for guarded, obstacles, minimum in guarded_pairs(problem)]
+        for guarded, obstacles, minimum in guarded_pairs(problem, params.safety_margin)]
     q_full = config.q.copy()
     targets = [mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(r[3:].reshape(3, 3)), r[:3])
                for r in problem.pose_references]
