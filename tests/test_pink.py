@@ -167,3 +167,12 @@ def test_pink_walks_the_seven_joint_chain_and_the_motion_verifies(seven, mode):
     v = verify.verify_rollout(seven, simulate.rollout(seven, result.q), mode, references=problem.pose_references,
                               d0=problem.d0)
     assert v.ok, v.message
+
+
+def test_a_step_of_pinks_own_past_its_limits_is_a_failure_not_an_error():
+    # A generated iiwa task (tests/models/iiwa_pink_past_limit.xml) on which pink's integration leaves joint
+    # 5's range by 1.03e-6 rad, past the 1e-6 its next solve_ik accepts: pink stops there.
+    problem = SpatialProblem(load_spatial_arm(Path(__file__).parent / "models" / "iiwa_pink_past_limit.xml"), "ccp")
+    record, _ = run_method(problem, "pink")
+    assert not record["success"] and record["failure_kind"] is not None
+    assert record["failed_step"] == 30 and "jumps" in record["message"]

@@ -58,7 +58,7 @@ import numpy as np
 import pink
 import pinocchio as pin
 from pink.barriers import SelfCollisionBarrier
-from pink.exceptions import NoSolutionFound
+from pink.exceptions import NoSolutionFound, NotWithinConfigurationLimits
 from pink.limits import ConfigurationLimit
 
 from mjredund import chain, failures
@@ -228,6 +228,10 @@ def solve(problem, params: PinkParams | None = None, rng=None) -> Result:
                                   limits=limits, barriers=barriers)
             except NoSolutionFound:
                 return StepOutcome(q, it + 1, failures.IK_NO_SOLUTION(solver=params.solver))
+            except NotWithinConfigurationLimits:
+                # pink's own last step left its joint limits by more than its 1e-6 rad tolerance (its
+                # limit holds them to rounding only): pink stops there, and the walk names the joint.
+                return StepOutcome(q, it, None)
             config.integrate_inplace(v, params.dt)
         # Within ε_d but short of the contract after the last programme: the walk names what it breaks.
         return StepOutcome(q, it, None if within else failures.IK_MISSED(iterations=params.max_iterations))
