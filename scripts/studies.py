@@ -596,7 +596,8 @@ def spatial(db: Path, suite: Path, seeds: Sequence[int], workers: int, fresh: bo
             training.append([r["method"], r["mode"], _held(d), _held(t)])
             continue
         rows.append([r["method"], r["mode"], _held(d), _f(d["median"]), _f(d["p95"]), _held(t), _f(t["median"]),
-                     _f(t["p95"]), r["config"],
+                     _f(t["p95"]), f"{d['feasible_ok']}/{d['feasible_runs']}, {t['feasible_ok']}/{t['feasible_runs']}",
+                     r["config"],
                      ", ".join(f"{k} {n}" for k, n in sorted(kinds.get((r["method"], r["mode"]), {}).items())) or "–"])
     ratios = [[m, _f(median[m] * 1e3, ".3f"), *(_f(median[p] / median[m], ".1f") if p in median else "–"
                                                  for p in ("mink", "pink"))]
@@ -628,7 +629,8 @@ def _planar_beside(db: Path) -> list[list]:
 
 
 SPATIAL_HEADERS = ["method", "mode", "succeeded, defaults (%, 95 % Wilson)", "median gap", "p95 gap",
-                   "succeeded, tuned", "median gap", "p95 gap", "tuned configuration", "failures at defaults"]
+                   "succeeded, tuned", "median gap", "p95 gap", "on feasible tasks, defaults, tuned",
+                   "tuned configuration", "failures at defaults"]
 
 
 def spatial_block(out: dict[str, Any], suite: Path) -> str:

@@ -299,6 +299,6 @@ def test_the_spatial_reports_page_shows_both_splits_and_the_thumbnails_in_chromi
     assert [(row[0], row[2]) for row in rows] == [(s, m) for s in ("held-out", "training") for m in ("ccp", "links")]
     for row in rows:
         figures = want["test" if row[0] == "held-out" else "train", row[2]]
-        assert row[3] == str(figures["defaults"]["runs"]) and row[8] == str(figures["tuned"]["runs"])
+        assert row[3] == str(figures["defaults"]["runs"]) and row[9] == str(figures["tuned"]["runs"])
     assert figures["defaults"]["runs"] == len(plan["train"])  # the training split's every task, at the defaults
     assert len(thumbs) == len(tasks) and all(done and width > 0 for done, width in thumbs)

@@ -137,6 +137,19 @@ def _scores(db: Path, tasks, split: str) -> dict[tuple[str, str], tuple]:
     return out
 
 
+def _feasible(db: Path, tasks, split: str) -> dict[tuple[str, str], tuple[int, int]]:
+    """Per (mode, params) the runs and successes on the split's tasks that the optimum finds feasible."""
+    ids = {t.task_id for t in tasks if t.split == split}
+    out: dict = {}
+    for tid, mode, params, status, fc, fl in _db_rows(
+            db, "SELECT r.task_id, r.mode, r.params, r.status, t.feasible_ccp, t.feasible_links "
+                "FROM runs r JOIN tasks t USING (task_id)"):
+        if tid in ids and (fc if mode == "ccp" else fl) == 1:
+            runs, ok = out.get((mode, params), (0, 0))
+            out[mode, params] = (runs + 1, ok + (status == "ok"))
+    return out
+
+
 def _median(sorted_values: list[float]) -> float:
     v = sorted_values
     return (v[(len(v) - 1) // 2] + v[len(v) // 2]) / 2 if v else float("inf")
@@ -185,9 +198,12 @@ def test_the_report_table_holds_both_splits_figures(tasks, tuned):
     assert [tuple(r[:3]) for r in table.rows] == [(s, "gpm-rpf", m) for s in ("held-out", "training")
                                                   for m in ("ccp", "links")]
     for row in table.rows:
-        scores = _scores(db, tasks, "test" if row[0] == "held-out" else "train")
+        split = "test" if row[0] == "held-out" else "train"
+        scores, feasible = _scores(db, tasks, split), _feasible(db, tasks, split)
         cfg = sweep.canonical_params(best["gpm-rpf", row[2]].config)
-        for offset, params in ((3, "{}"), (8, cfg)):
+        for offset, params in ((3, "{}"), (9, cfg)):
+            f_runs, f_ok = feasible.get((row[2], params), (0, 0))
+            assert row[offset + 5] == f"{f_ok}/{f_runs}"
             runs, ok, gaps = scores[row[2], params]
             assert row[offset] == str(runs)
             assert row[offset + 1] == f"{100 * ok / runs:.1f}"

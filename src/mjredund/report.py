@@ -255,7 +255,8 @@ def _gap(con, groups):
 _BY_SPLIT_SQL = """
 SELECT r.params, t.n_joints, r.status = 'ok',
        r.total_joint_displacement / NULLIF(CASE r.mode WHEN 'ccp' THEN t.optimum_ccp
-                                                       WHEN 'links' THEN t.optimum_links END, 0)
+                                                       WHEN 'links' THEN t.optimum_links END, 0),
+       CASE r.mode WHEN 'ccp' THEN t.feasible_ccp WHEN 'links' THEN t.feasible_links END
 FROM runs r JOIN tasks t ON t.task_id = r.task_id WHERE t.split = ? AND r.method = ? AND r.mode = ?
 """
 SPLITS = {"test": "held-out", "train": "training"}  # tasks.split -> its name on the page, held-out first
@@ -283,13 +284,15 @@ def _by_split(con) -> list[dict[str, Any]]:
                                    "config": tuning.describe(config)}
             tuned_params = {n: canonical_params(tuning.realise(method, config, n)) for n in {r[1] for r in rows}}
             for tag, wanted in (("defaults", dict.fromkeys(tuned_params, "{}")), ("tuned", tuned_params)):
-                mine = [(ok, gap) for params, n, ok, gap in rows if params == wanted[n]]
-                ok = sum(k for k, _ in mine)
+                mine = [(ok, gap, f) for params, n, ok, gap, f in rows if params == wanted[n]]
+                ok = sum(k for k, _, _ in mine)
                 lo, hi = wilson_interval(ok, len(mine))
-                gaps = np.sort([g for k, g in mine if k and g is not None])
+                gaps = np.sort([g for k, g, _ in mine if k and g is not None])
+                feasible = [k for k, _, f in mine if f == 1]
                 row[tag] = {"runs": len(mine), "ok": ok, "rate": ok / len(mine) if mine else None,
                             "lo": float(lo), "hi": float(hi), "median": _quantile(gaps, 0.5),
-                            "p95": _quantile(gaps, 0.95)}
+                            "p95": _quantile(gaps, 0.95), "feasible_runs": len(feasible),
+                            "feasible_ok": sum(feasible)}
             out.append(row)
     return out
 
@@ -454,11 +457,12 @@ def gap_table(data: ReportData) -> Table:
 def by_split_table(data: ReportData) -> Table:
     def cells(f: dict[str, Any]) -> list[str]:
         return [str(f["runs"]), _pct(f["rate"]), f"{_pct(f['lo'])} – {_pct(f['hi'])}", _f(f["median"], ".3f"),
-                _f(f["p95"], ".3f")]
+                _f(f["p95"], ".3f"), f"{f['feasible_ok']}/{f['feasible_runs']}"]
 
     rows = [[SPLITS[r["split"]], r["method"], r["mode"], *cells(r["defaults"]), *cells(r["tuned"]), r["config"]]
             for r in data.by_split]
-    figures = ["runs", "success rate [%]", "95 % Wilson interval [%]", "median gap", "p95 gap"]
+    figures = ["runs", "success rate [%]", "95 % Wilson interval [%]", "median gap", "p95 gap",
+               "succeeded / runs on feasible tasks"]
     return Table("splits", ["split", "method", "mode", *(f"{h} (defaults)" for h in figures),
                             *(f"{h} (tuned)" for h in figures), "tuned configuration"], rows)
 

@@ -410,17 +410,25 @@ def _h2h_figure(data: ReportData, path: Path) -> None:
     _save(fig, path)
 
 
+def _tick(value: Any) -> str:
+    """A swept value as a tick label: a tuple of one number for every joint (the GA's box on a spatial
+    arm) as that number and the count, which a row of seven would not fit."""
+    if isinstance(value, list | tuple) and len(value) > 1 and len(set(value)) == 1:
+        return f"{value[0]:.4g} ×{len(value)}"
+    return str(value)
+
+
 def _sweep_figure(sweep: dict[str, Any], colour: str, path: Path) -> None:
     rows = sweep["rows"]
     modes = ordered(sorted({r["mode"] for r in rows}), MODE_ORDER)
     numeric = all(r["numeric"] for r in rows)
-    cats = list(dict.fromkeys(str(r["value"]) for r in rows)) if not numeric else []
+    cats = list(dict.fromkeys(_tick(r["value"]) for r in rows)) if not numeric else []
     fig = _figure(11, 3.8)
     axes = fig.subplots(1, 2)
     styles = {"ccp": ("-", "o"), "links": ("--", "s")}
     for mode in modes:
         sel = [r for r in rows if r["mode"] == mode]
-        x = [r["value"] for r in sel] if numeric else [cats.index(str(r["value"])) for r in sel]
+        x = [r["value"] for r in sel] if numeric else [cats.index(_tick(r["value"])) for r in sel]
         ls, mk = styles.get(mode, (":", "^"))
         mk = mk if len(sel) <= 25 else None  # a dense sweep reads better as a line
         axes[0].plot(x, [r["rate"] for r in sel], ls=ls, marker=mk, color=colour, label=f"{mode} mode")
@@ -431,7 +439,9 @@ def _sweep_figure(sweep: dict[str, Any], colour: str, path: Path) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         if not numeric:
-            ax.set_xticks(range(len(cats)), cats)
+            long = max(map(len, cats)) > 10
+            ax.set_xticks(range(len(cats)), cats, rotation=30 if long else 0, fontsize=7 if long else None,
+                          ha="right" if long else "center")
         else:
             xs = np.array([r["value"] for r in rows], dtype=float)
             if xs.min() > 0 and xs.max() / xs.min() >= 50:
