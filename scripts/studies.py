@@ -661,8 +661,11 @@ def spatial_block(out: dict[str, Any], suite: Path) -> str:
     if out["planar"]:
         text += ("\n\nThe same methods on the standard suite's 4-joint planar tasks (study 3), succeeded:\n\n"
                  + markdown_table(["method", "mode", "succeeded"], out["planar"]))
-    return text + ("\n\nThe report page (`results/spatial-report/index.html`), its tables by split and the "
-                   "thumbnails of the tasks:\n\n![the spatial study's report](docs/report-spatial.png)")
+    return text + ("\n\nThe report page (`results/spatial-report/index.html`): its tables by split, and further "
+                   "down the thumbnails of the tasks (each arm at its home, its contour drawn), with each "
+                   "task's feasibility and how many methods succeeded:\n\n"
+                   "![the spatial study's report](docs/report-spatial.png)\n\n"
+                   "![the report's spatial tasks](docs/report-spatial-tasks.png)")
 
 
 def spatial_figure(by_split: Sequence[dict[str, Any]], path: Path) -> None:
@@ -689,6 +692,10 @@ def spatial_figure(by_split: Sequence[dict[str, Any]], path: Path) -> None:
                        label=tag if i == 0 else None)
                 ax.errorbar(x, 100 * f["rate"], yerr=[[100 * (f["rate"] - f["lo"])], [100 * (f["hi"] - f["rate"])]],
                             color="0.2", capsize=3, lw=1)
+        if mine and mine[0]["defaults"]["runs"]:  # every method runs on the same tasks: their feasible share
+            d = mine[0]["defaults"]
+            ax.axhline(100 * d["feasible_runs"] / d["runs"], color="0.3", ls="--", lw=1,
+                       label="feasible (the optimum)" if mode == CLEARANCE_MODES[0] else None)
         ax.set_xticks(range(len(mine)), [r["method"] for r in mine], fontsize=8, rotation=20)
         ax.set_title(f"{mode} mode", fontsize=10)
         ax.set_ylim(0, 100)
@@ -701,8 +708,9 @@ def spatial_figure(by_split: Sequence[dict[str, Any]], path: Path) -> None:
 
 
 def screenshot(page: Path, png: Path, size: tuple[int, int] = SCREENSHOT,
-               max_bytes: int = SCREENSHOT_MAX_BYTES) -> None:
-    """The top ``size`` [px] of ``page`` in headless Chromium as a PNG, palette-reduced if above ``max_bytes``."""
+               max_bytes: int = SCREENSHOT_MAX_BYTES, start: str | None = None) -> None:
+    """The top ``size`` [px] of ``page`` in headless Chromium as a PNG, palette-reduced if above ``max_bytes``;
+    with ``start`` (a CSS selector) from the top of that element down instead."""
     from PIL import Image
     from playwright.sync_api import sync_playwright
 
@@ -715,7 +723,9 @@ def screenshot(page: Path, png: Path, size: tuple[int, int] = SCREENSHOT,
         try:
             view = browser.new_page(viewport={"width": size[0], "height": size[1]})
             view.goto(page.resolve().as_uri(), wait_until="load")
-            view.screenshot(path=str(tmp), clip={"x": 0, "y": 0, "width": size[0], "height": size[1]})
+            top = 0.0 if start is None else view.locator(start).first.bounding_box()["y"]
+            view.screenshot(path=str(tmp), full_page=True,
+                            clip={"x": 0, "y": top, "width": size[0], "height": size[1]})
         finally:
             browser.close()
     image = Image.open(tmp).convert("RGB")
@@ -810,8 +820,11 @@ def _run(args: argparse.Namespace) -> int:
             print(text_table(SPATIAL_HEADERS, out["rows"]))
             if not args.no_docs:
                 spatial_figure(out["by_split"], DOCS / "spatial-success.png")
-                screenshot(results / "spatial-report" / "index.html", DOCS / "report-spatial.png")
-                print(f"wrote {DOCS / 'spatial-success.png'} and {DOCS / 'report-spatial.png'}")
+                page = results / "spatial-report" / "index.html"
+                screenshot(page, DOCS / "report-spatial.png")
+                screenshot(page, DOCS / "report-spatial-tasks.png", (1250, 720), start="h2#Spatial_tasks")
+                print(f"wrote {DOCS / 'spatial-success.png'}, {DOCS / 'report-spatial.png'} and "
+                      f"{DOCS / 'report-spatial-tasks.png'}")
             write(study, spatial_block(out, spatial_suite))
         else:
             out = standard(results / "standard.sqlite", suite, standard_seeds, args.workers, args.fresh,

@@ -302,3 +302,16 @@ def test_the_spatial_reports_page_shows_both_splits_and_the_thumbnails_in_chromi
         assert row[3] == str(figures["defaults"]["runs"]) and row[9] == str(figures["tuned"]["runs"])
     assert figures["defaults"]["runs"] == len(plan["train"])  # the training split's every task, at the defaults
     assert len(thumbs) == len(tasks) and all(done and width > 0 for done, width in thumbs)
+
+
+def test_the_screenshot_starts_where_it_is_asked_to(tiny_study):
+    from PIL import Image
+    from test_report import _browser_or_skip
+
+    _browser_or_skip()
+    page = tiny_study[0] / "report" / "index.html"
+    top, tasks = tiny_study[0] / "top.png", tiny_study[0] / "tasks.png"
+    studies.screenshot(page, top, (800, 300))
+    studies.screenshot(page, tasks, (800, 300), start="h2#Spatial_tasks")
+    a, b = (np.asarray(Image.open(p).convert("RGB")) for p in (top, tasks))
+    assert a.shape == b.shape == (300, 800, 3) and not np.array_equal(a, b)
