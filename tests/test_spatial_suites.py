@@ -283,3 +283,16 @@ def test_lookahead_homes_follow_the_whole_contour_and_others_stop_where_the_rang
     # A start off the set (every joint turned by 2 JUMP) finds no configuration of step 1 near it.
     off = dataclasses.replace(motion, q=motion.q + 2 * ss.JUMP)
     assert not ss.followed(solver, refs, off, np.arange(len(motion.q))).any()
+
+
+def test_a_spatial_suite_says_how_far_its_generation_is(small, monkeypatch):
+    from mjredund import suites
+
+    monkeypatch.setattr(suites, "_PROGRESS_FIRST", 0.0)
+    monkeypatch.setattr(suites, "_PROGRESS_EVERY", 0.0)
+    path, generation = small
+    lines = []
+    tasks, _ = suites.load_tasks(path, progress=lines.append)
+    assert len(tasks) == 10 and lines[0] == "suite small: 0 of 10 tasks from 0 draws, 0 s"
+    assert len(lines) == generation.draws and lines[-1].startswith(f"suite small: 9 of 10 tasks from "
+                                                                  f"{generation.draws - 1} draws, ")

@@ -40,6 +40,7 @@ import math
 import re
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -523,17 +524,19 @@ def _flagship_home(arm: str) -> np.ndarray:
     return model.key_qpos[0].copy()
 
 
-def run(path: str | Path) -> Generation:
+def run(path: str | Path, progress: Callable[[str], None] | None = None) -> Generation:
     """The suite's tasks and how they were drawn (:class:`Generation`); MjRedundError for a bad file or a
-    family that almost never yields a task."""
+    family that almost never yields a task. ``progress`` gets a line now and then (suites.Progress)."""
     suite = read_suite(path)
     start = time.perf_counter()
     gen = Generation([])
     rng = np.random.default_rng(suite.seed)
     counts = _apportion(suite.count, [f["weight"] for f in suite.families])
+    tell = suites.Progress(progress, suite.name, suite.count)
     for fam, want in zip(suite.families, counts, strict=True):
         kept = 0
         while kept < want:
+            tell(gen)
             gen.draws += 1
             gen.family_draws[fam["name"]] += 1
             if gen.draws > _MAX_DRAWS_PER_TASK * (len(gen.tasks) + 1):

@@ -493,6 +493,22 @@ def mjcf(name: str, d: Draw, home: np.ndarray, steps: int, step: float) -> str:
     return "\n".join(lines)
 
 
+class Progress:
+    """A generation's progress lines: one after ``_PROGRESS_FIRST`` seconds, then one every
+    ``_PROGRESS_EVERY``, each with the tasks kept, the draws and the time; none without ``progress``."""
+
+    def __init__(self, progress: Callable[[str], None] | None, name: str, total: int):
+        self.progress, self.name, self.total = progress, name, total
+        self.start, self.wait = time.monotonic(), _PROGRESS_FIRST
+
+    def __call__(self, gen: Generation) -> None:
+        elapsed = time.monotonic() - self.start
+        if self.progress is not None and elapsed >= self.wait:
+            self.progress(f"suite {self.name}: {len(gen.tasks)} of {self.total} tasks from {gen.draws} draws, "
+                          f"{elapsed:.0f} s")
+            self.wait = elapsed + _PROGRESS_EVERY
+
+
 def generate(suite: Suite, feasibility: Callable[[Task], None] | None = None,
              progress: Callable[[str], None] | None = None) -> Generation:
     """The suite's tasks: its model files first, then ``count`` generated ones, family by family.
@@ -509,15 +525,11 @@ def generate(suite: Suite, feasibility: Callable[[Task], None] | None = None,
     feasibility = task_feasibility if feasibility is None else feasibility
     counts = _apportion(suite.count, [f["weight"] for f in suite.families]) if suite.count else []
     index = 0
-    start, wait = time.monotonic(), _PROGRESS_FIRST
+    tell = Progress(progress, suite.name, len(suite.models) + suite.count)
     for fam, want in zip(suite.families, counts, strict=True):
         kept = 0
         while kept < want:
-            elapsed = time.monotonic() - start
-            if progress is not None and elapsed >= wait:
-                progress(f"suite {suite.name}: {len(gen.tasks)} of {len(suite.models) + suite.count} tasks from "
-                         f"{gen.draws} draws, {elapsed:.0f} s")
-                wait = elapsed + _PROGRESS_EVERY
+            tell(gen)
             gen.draws += 1
             if gen.draws > _MAX_DRAWS_PER_TASK * (len(gen.tasks) + 1):
                 raise MjRedundError(f"suite '{suite.name}': family '{fam['name']}' yields almost no usable "
@@ -624,7 +636,7 @@ def load_tasks(spec: str | Path,
         if is_spatial_suite(path):
             from mjredund import spatial_suites
 
-            spatial = spatial_suites.run(path)
+            spatial = spatial_suites.run(path, progress)
             tasks = [Task(t.name, t.model, 7, t.suite, spatial_arm=t.arm_name) for t in spatial.tasks]
             return tasks, Generation(tasks, spatial.draws, spatial.rejected)
         gen = generate(read_suite(path), progress=progress)
