@@ -559,14 +559,18 @@ def spatial(db: Path, suite: Path, seeds: Sequence[int], workers: int, fresh: bo
 
     methods = spatial_methods() if methods is None else list(methods)
     t0 = time.perf_counter()
-    tasks, _ = suites.load_tasks(suite)
-    plan = spatial_plan(tasks, methods, seeds, tuning_tasks)
-    if scheduler is not None:
+    if scheduler is not None:  # a scheduler that does not answer is refused before the suite is generated
         pool = sweep.DaskPool(scheduler, case_timeout=CASE_TIMEOUT)
         where, slots = pool.description, max(1, sum(pool.client.nthreads().values()))
     else:
         pool = sweep.InlinePool() if workers == 0 else sweep.LocalPool(workers, case_timeout=CASE_TIMEOUT)
         where, slots = f"{max(1, workers)} worker(s)", max(1, workers)
+    try:
+        tasks, _ = suites.load_tasks(suite)
+    except BaseException:
+        pool.close()
+        raise
+    plan = spatial_plan(tasks, methods, seeds, tuning_tasks)
     minutes = (plan["seconds"] / slots + WORKER_START_SECONDS) / 60
     progress(f"spatial: {len(tasks)} tasks, tuning on {len(plan['tuning'])} of the {len(plan['train'])} of the "
              f"training split, {len(plan['test'])} held out: about {plan['cases']} cases, about {minutes:.0f} min "
@@ -792,6 +796,12 @@ def _run(args: argparse.Namespace) -> int:
     if "standard" in chosen:
         suites.read_suite(suite)  # a bad suite is refused before any work
     spatial_suite = Path(args.spatial_suite)
+    if "spatial" in chosen:
+        if not spatial_suite.is_file():
+            raise ParameterError(f"--spatial-suite: no such file: {spatial_suite}")
+        from mjredund import spatial_suites
+
+        spatial_suites.read_suite(spatial_suite)  # a bad suite is refused before any work
 
     def write(name: str, body: str) -> None:
         if not args.no_readme:

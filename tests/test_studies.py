@@ -154,7 +154,11 @@ def test_standard_on_a_tiny_suite(tmp_path):
 
 @pytest.mark.parametrize("argv, words", [(["ga-seeds", "--seeds", "1"], "--seeds must be ≥ 2"),
                                          (["standard", "--suite", "nope.toml"], "nope.toml"),
-                                         (["sensitivity", "--workers", "-1"], "--workers")])
+                                         (["sensitivity", "--workers", "-1"], "--workers"),
+                                         (["spatial", "--spatial-suite", "nope.toml"], "--spatial-suite: no such"),
+                                         (["spatial", "--spatial-suite", str(ROOT / "suites" / "standard.toml")],
+                                          "unknown key"),
+                                         (["spatial", "--scheduler", "tcp://127.0.0.1:1"], "--scheduler")])
 def test_bad_input_is_one_line_and_creates_nothing(argv, words, tmp_path, capsys):
     results = tmp_path / "results"
     assert studies.main([*argv, "--results", str(results), "--no-readme"]) == 2
