@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import sqlite3
 
 import numpy as np
 import pytest
@@ -26,6 +27,15 @@ obstacle_radius = {uniform = [0.02, 0.04]}
 contour_start_deg = {uniform = [0, 360]}
 obstacle_bearing_deg = {uniform = [0, 360]}
 """
+
+
+def query(db, sql: str, args: tuple = ()) -> list[tuple]:
+    """The rows of ``sql`` on the SQLite database at ``db`` (the connection closed again)."""
+    con = sqlite3.connect(db)
+    try:
+        return con.execute(sql, args).fetchall()
+    finally:
+        con.close()
 
 
 def five_link_xml() -> str:

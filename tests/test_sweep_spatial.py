@@ -12,7 +12,7 @@ import sqlite3
 from pathlib import Path
 
 import pytest
-from conftest import SEED_XML
+from conftest import SEED_XML, query
 from test_sweep import rows
 
 from mjredund import cli, report_cli, resultsdb, solvers, suites, sweep, sweep_cli
@@ -35,14 +35,6 @@ def _planar_only_method():
                                                   planar_only=True)
     yield
     del solvers.METHODS[PLANAR_ONLY]
-
-
-def query(db: Path, sql: str) -> list[tuple]:
-    con = sqlite3.connect(db)
-    try:
-        return con.execute(sql).fetchall()
-    finally:
-        con.close()
 
 
 @pytest.fixture(scope="module")

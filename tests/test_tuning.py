@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import query
 
 from mjredund import report, resultsdb, solvers, suites, sweep, sweep_cli, tuning
 from mjredund.params import Params, choice
@@ -61,21 +62,13 @@ def tasks(suite):
     return tasks
 
 
-def _db_rows(db: Path, sql: str) -> list[tuple]:
-    con = sqlite3.connect(db)
-    try:
-        return con.execute(sql).fetchall()
-    finally:
-        con.close()
-
-
 def test_sweep_split_train_sweeps_the_training_tasks_only(suite, tasks, tmp_path):
     db = tmp_path / "train.sqlite"
     assert sweep_cli.main(["--tasks", str(suite), "--split", "train", "--methods", "gpm-mxdc", "--modes", "ccp",
                            "--workers", "0", "--db", str(db), "--quiet"]) == 0
     train = {t.task_id for t in tasks if t.split == "train"}
-    assert {r[0] for r in _db_rows(db, "SELECT task_id FROM runs")} == train
-    assert set(_db_rows(db, "SELECT task_id, split FROM tasks")) == {(i, "train") for i in train}
+    assert {r[0] for r in query(db, "SELECT task_id FROM runs")} == train
+    assert set(query(db, "SELECT task_id, split FROM tasks")) == {(i, "train") for i in train}
 
 
 def test_a_suite_sets_its_train_fraction(tmp_path):
@@ -126,7 +119,7 @@ def _scores(db: Path, tasks, split: str) -> dict[tuple[str, str], tuple]:
     """Per (mode, params) the runs, successes, and the sorted gaps, by this test's own SQL."""
     ids = {t.task_id for t in tasks if t.split == split}
     out: dict = {}
-    for tid, mode, params, status, tjd, oc, ol in _db_rows(
+    for tid, mode, params, status, tjd, oc, ol in query(
             db, "SELECT r.task_id, r.mode, r.params, r.status, r.total_joint_displacement, t.optimum_ccp, "
                 "t.optimum_links FROM runs r JOIN tasks t USING (task_id)"):
         if tid in ids:
@@ -141,7 +134,7 @@ def _feasible(db: Path, tasks, split: str) -> dict[tuple[str, str], tuple[int, i
     """Per (mode, params) the runs and successes on the split's tasks that the optimum finds feasible."""
     ids = {t.task_id for t in tasks if t.split == split}
     out: dict = {}
-    for tid, mode, params, status, fc, fl in _db_rows(
+    for tid, mode, params, status, fc, fl in query(
             db, "SELECT r.task_id, r.mode, r.params, r.status, t.feasible_ccp, t.feasible_links "
                 "FROM runs r JOIN tasks t USING (task_id)"):
         if tid in ids and (fc if mode == "ccp" else fl) == 1:
@@ -166,7 +159,7 @@ def test_tune_picks_the_best_training_score(tasks, tuned):
         assert key[chosen] == min(key.values())
         assert best["gpm-rpf", mode].score.ok == mine[chosen][1]
         assert key[chosen] < key["{}"]  # on these tasks tuning beats the defaults in both modes
-    stored = _db_rows(db, "SELECT method, mode, config FROM tuned")
+    stored = query(db, "SELECT method, mode, config FROM tuned")
     assert {(m, d) for m, d, _ in stored} == {("gpm-rpf", "ccp"), ("gpm-rpf", "links")}
 
 
@@ -175,7 +168,7 @@ def test_held_out_rows_never_include_a_training_task(tasks, tuned):
     test = {t.task_id for t in tasks if t.split == "test"}
     assert {c.task_id for c in cases} == test
     held = {c.run_key for c in cases}
-    train_keys = {k for (k, tid) in _db_rows(db, "SELECT run_key, task_id FROM runs") if tid not in test}
+    train_keys = {k for (k, tid) in query(db, "SELECT run_key, task_id FROM runs") if tid not in test}
     assert not held & train_keys
     assert {c.params for c in cases} == {"{}"} | {sweep.canonical_params(b.config) for b in best.values()}
 
@@ -285,8 +278,8 @@ def test_a_database_of_schema_3_is_read_as_it_is_and_gets_its_splits(tasks, tune
     assert db.read_bytes() == before
     assert sweep_cli.main(["--tasks", str(tasks_file(tasks, tmp_path)), "--methods", "gpm-mxdc", "--modes", "ccp",
                            "--workers", "0", "--db", str(db), "--quiet"]) == 0
-    assert _db_rows(db, "PRAGMA user_version") == [(resultsdb.SCHEMA_VERSION,)]
-    assert sorted(_db_rows(db, "SELECT task_id, split FROM tasks")) == sorted((t.task_id, t.split) for t in tasks)
+    assert query(db, "PRAGMA user_version") == [(resultsdb.SCHEMA_VERSION,)]
+    assert sorted(query(db, "SELECT task_id, split FROM tasks")) == sorted((t.task_id, t.split) for t in tasks)
 
 
 def tasks_file(tasks, folder: Path) -> Path:

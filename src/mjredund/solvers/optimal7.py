@@ -244,8 +244,12 @@ def _grid_states(task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     order, lo, hi, t_hi = _cells(task, ks, bs, par)
     a_k, a_b, a_t, a_q = ks[order][lo], bs[order][lo], par[order][lo], q[order][lo]
     b_t, b_q = t_hi, q[order][hi]
+
+    def too_far(a, b):  # the cells whose ends both exist and are further apart than the joint spacing
+        return np.isfinite(a).all(-1) & np.isfinite(b).all(-1) & (_gap(a, b) > task.joint_spacing)
+
     for _ in range(_MAX_SUBDIVISIONS):
-        split = np.isfinite(a_q).all(-1) & np.isfinite(b_q).all(-1) & (_gap(a_q, b_q) > task.joint_spacing)
+        split = too_far(a_q, b_q)
         if not split.any():
             break
         a_k, a_b, a_t, a_q, b_t, b_q = a_k[split], a_b[split], a_t[split], a_q[split], b_t[split], b_q[split]
@@ -257,8 +261,7 @@ def _grid_states(task: _Task) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
         a_k, a_b = np.concatenate([a_k, a_k]), np.concatenate([a_b, a_b])
         a_t, b_t = np.concatenate([a_t, mid]), np.concatenate([mid, b_t])
         a_q, b_q = np.concatenate([a_q, qm]), np.concatenate([qm, b_q])
-    apart = int((np.isfinite(a_q).all(-1) & np.isfinite(b_q).all(-1) & (_gap(a_q, b_q) > task.joint_spacing))
-                .sum())
+    apart = int(too_far(a_q, b_q).sum())
     ks, bs, par, q, live = (np.concatenate(x) for x in zip(*new, strict=True))
     ks, bs, par, q = ks[live], bs[live], par[live], q[live]  # a state not allowed takes no part
     count = np.bincount(ks, minlength=steps)
